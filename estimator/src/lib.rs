@@ -6,10 +6,14 @@
 //! - [`data`]: sensor data types (`ImuSample`, `PoseStamped`, ...), time as
 //!   `i64` nanoseconds.
 //! - [`formats`]: EuRoC ASL folders, TUM trajectories, Kalibr-style YAML.
+//! - [`inertial`]: strapdown integration of IMU samples.
+//! - [`metrics`]: measures of sensor logs and estimates (Allan deviation).
 //!
 //! The simulator depends on this crate, never the other way round, so that
 //! the estimator runs on real data with no simulator linked in.
 
 pub mod data;
 pub mod formats;
+pub mod inertial;
 pub mod lie;
+pub mod metrics;
