@@ -1,0 +1,404 @@
+//! Recording a flight to disk as an EuRoC ASL dataset, atomically.
+//!
+//! A dataset is written into a hidden temporary sibling of the output folder
+//! and renamed into place only when complete ([`DatasetDir`]), so an
+//! interrupted or failed run never leaves a half dataset where a finished
+//! one is expected, and never destroys one that was there.
+//!
+//! Layout written ([`EurocRecorder`]):
+//! ```text
+//! OUT/mav0/imu0/{data.csv, sensor.yaml}
+//! OUT/mav0/state_groundtruth_estimate0/{data.csv, sensor.yaml}
+//! OUT/groundtruth.tum      ground truth world_from_body, TUM
+//! OUT/reference.tum        the reference the controller tracked, TUM
+//! OUT/imu.yaml             the IMU noise, Kalibr format
+//! ```
+
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
+use std::thread::JoinHandle;
+
+use muse_estimator::data::{GroundTruthState, ImuSample, PoseStamped};
+use muse_estimator::formats::FormatError;
+use muse_estimator::formats::euroc::{EurocPaths, GroundTruthCsvWriter, ImuCsvWriter};
+use muse_estimator::formats::tum::TumWriter;
+use muse_estimator::formats::yaml::{
+    KalibrImuYaml, SensorDetails, SensorYaml, write_kalibr_imu_yaml, write_sensor_yaml,
+};
+use muse_estimator::lie::SE3;
+
+use crate::flight::Recorder;
+use crate::imu::ImuSpec;
+
+/// Errors while setting up or finishing a dataset folder.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    /// The output folder exists and holds files.
+    #[error("{0} is not empty; pass --force to replace it")]
+    NotEmpty(PathBuf),
+    /// The output path exists and is not a folder.
+    #[error("{0} exists and is not a folder")]
+    NotADirectory(PathBuf),
+    /// A file system operation failed.
+    #[error("cannot {action} {path}: {source}")]
+    Io {
+        action: &'static str,
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    /// Writing a data file failed.
+    #[error(transparent)]
+    Format(#[from] FormatError),
+}
+
+fn io_error<'a>(
+    action: &'static str,
+    path: &'a Path,
+) -> impl FnOnce(std::io::Error) -> RecordError + 'a {
+    move |source| RecordError::Io {
+        action,
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// An output folder being written: files go into a temporary sibling until
+/// [`DatasetDir::commit`] moves it into place. Dropped without a commit, the
+/// temporary folder is removed and the output path is untouched.
+#[derive(Debug)]
+pub struct DatasetDir {
+    target: PathBuf,
+    staging: PathBuf,
+    committed: bool,
+}
+
+impl DatasetDir {
+    /// Prepares to write `target`. Refuses a non-empty `target` unless
+    /// `force` is set; in that case the old content is replaced only at
+    /// commit.
+    pub fn create(target: &Path, force: bool) -> Result<Self, RecordError> {
+        if target.exists() {
+            if !target.is_dir() {
+                return Err(RecordError::NotADirectory(target.to_path_buf()));
+            }
+            let mut entries = fs::read_dir(target).map_err(io_error("read", target))?;
+            if entries.next().is_some() && !force {
+                return Err(RecordError::NotEmpty(target.to_path_buf()));
+            }
+        }
+        let staging = sibling(target, "partial");
+        if staging.exists() {
+            fs::remove_dir_all(&staging).map_err(io_error("remove the stale", &staging))?;
+        }
+        fs::create_dir_all(&staging).map_err(io_error("create", &staging))?;
+        Ok(Self {
+            target: target.to_path_buf(),
+            staging,
+            committed: false,
+        })
+    }
+
+    /// The folder to write into now.
+    pub fn path(&self) -> &Path {
+        &self.staging
+    }
+
+    /// Moves the finished dataset to its target path, replacing what was
+    /// there; returns the target path.
+    pub fn commit(mut self) -> Result<PathBuf, RecordError> {
+        let old = sibling(&self.target, "old");
+        if self.target.exists() {
+            if old.exists() {
+                fs::remove_dir_all(&old).map_err(io_error("remove the stale", &old))?;
+            }
+            fs::rename(&self.target, &old).map_err(io_error("move aside", &self.target))?;
+        }
+        fs::rename(&self.staging, &self.target)
+            .map_err(io_error("move into place", &self.staging))?;
+        self.committed = true;
+        if old.exists() {
+            fs::remove_dir_all(&old).map_err(io_error("remove", &old))?;
+        }
+        Ok(self.target.clone())
+    }
+}
+
+impl Drop for DatasetDir {
+    fn drop(&mut self) {
+        if !self.committed {
+            // Best effort: a failed clean-up leaves a hidden folder beside the
+            // target, never a half dataset at the target itself.
+            let _ = fs::remove_dir_all(&self.staging);
+        }
+    }
+}
+
+/// A hidden sibling of `target` named after it: `.NAME.muse-KIND`.
+fn sibling(target: &Path, kind: &str) -> PathBuf {
+    let name = target
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "dataset".to_string());
+    target.with_file_name(format!(".{name}.muse-{kind}"))
+}
+
+/// Streams a flight into an EuRoC ASL folder (see the module docs).
+pub struct EurocRecorder {
+    imu: ImuCsvWriter,
+    groundtruth: GroundTruthCsvWriter,
+    groundtruth_tum: TumWriter,
+    reference_tum: TumWriter,
+    references: usize,
+    reference_path: PathBuf,
+}
+
+impl EurocRecorder {
+    /// Creates the folder layout under `root` and writes the calibration
+    /// files of the IMU.
+    pub fn create(root: &Path, imu: &ImuSpec) -> Result<Self, RecordError> {
+        let paths = EurocPaths::new(root);
+        for csv in [paths.imu_csv(), paths.groundtruth_csv()] {
+            let folder = csv.parent().unwrap_or(root);
+            fs::create_dir_all(folder).map_err(io_error("create", folder))?;
+        }
+        write_sensor_yaml(
+            paths.imu_sensor_yaml(),
+            &SensorYaml {
+                comment: "MUSE simulated IMU (Kalibr noise model)".to_string(),
+                body_from_sensor: imu.imu_from_body().inverse(),
+                rate_hz: Some(imu.rate_hz),
+                details: SensorDetails::Imu(imu.noise),
+            },
+        )?;
+        write_sensor_yaml(
+            paths.groundtruth_sensor_yaml(),
+            &SensorYaml {
+                comment: "MUSE simulator ground truth: the rapier rigid body's state, world z up"
+                    .to_string(),
+                body_from_sensor: SE3::identity(),
+                rate_hz: None,
+                details: SensorDetails::Other {
+                    sensor_type: "visual-inertial".to_string(),
+                },
+            },
+        )?;
+        write_kalibr_imu_yaml(
+            root.join("imu.yaml"),
+            &KalibrImuYaml {
+                noise: imu.noise,
+                update_rate_hz: imu.rate_hz,
+            },
+        )?;
+        let reference_path = root.join("reference.tum");
+        Ok(Self {
+            imu: ImuCsvWriter::create(paths.imu_csv())?,
+            groundtruth: GroundTruthCsvWriter::create(paths.groundtruth_csv())?,
+            groundtruth_tum: TumWriter::create(root.join("groundtruth.tum"))?,
+            reference_tum: TumWriter::create(&reference_path)?,
+            references: 0,
+            reference_path,
+        })
+    }
+
+    /// Flushes every file. A flight at rest has no reference, and writes no
+    /// `reference.tum`.
+    pub fn finish(self) -> Result<(), RecordError> {
+        self.imu.finish()?;
+        self.groundtruth.finish()?;
+        self.groundtruth_tum.finish()?;
+        if self.references > 0 {
+            self.reference_tum.finish()?;
+        } else {
+            drop(self.reference_tum);
+            fs::remove_file(&self.reference_path)
+                .map_err(io_error("remove", &self.reference_path))?;
+        }
+        Ok(())
+    }
+}
+
+impl Recorder for EurocRecorder {
+    fn imu(&mut self, sample: &ImuSample) -> Result<(), String> {
+        self.imu.push(sample).map_err(|e| e.to_string())
+    }
+
+    fn groundtruth(
+        &mut self,
+        state: &GroundTruthState,
+        reference: Option<&PoseStamped>,
+    ) -> Result<(), String> {
+        self.groundtruth.push(state).map_err(|e| e.to_string())?;
+        self.groundtruth_tum
+            .push(&PoseStamped {
+                timestamp_ns: state.timestamp_ns,
+                world_from_body: state.world_from_body,
+            })
+            .map_err(|e| e.to_string())?;
+        if let Some(reference) = reference {
+            self.references += 1;
+            self.reference_tum
+                .push(reference)
+                .map_err(|e| e.to_string())?;
+        }
+        Ok(())
+    }
+}
+
+/// One sample in flight to a background recorder.
+enum Sample {
+    Imu(ImuSample),
+    Groundtruth(GroundTruthState, Option<PoseStamped>),
+}
+
+/// Samples buffered between the flight and the writing thread.
+const BACKGROUND_QUEUE: usize = 4096;
+
+/// Runs a recorder on its own thread, so that formatting and writing files
+/// overlaps with the simulation (on the machine's second core). Samples
+/// arrive in order, so the files are the same as with the recorder inline.
+pub struct BackgroundRecorder<R: Recorder + Send + 'static> {
+    sender: Option<SyncSender<Sample>>,
+    worker: JoinHandle<Result<R, String>>,
+}
+
+impl<R: Recorder + Send + 'static> BackgroundRecorder<R> {
+    /// Moves `recorder` onto a new thread.
+    pub fn spawn(recorder: R) -> Self {
+        let (sender, receiver) = sync_channel(BACKGROUND_QUEUE);
+        let worker = std::thread::spawn(move || drain(recorder, receiver));
+        Self {
+            sender: Some(sender),
+            worker,
+        }
+    }
+
+    /// Waits for every sample to be recorded and hands the recorder back,
+    /// or the first error it met.
+    pub fn finish(mut self) -> Result<R, String> {
+        self.sender = None;
+        self.worker
+            .join()
+            .map_err(|_| "the recording thread panicked".to_string())?
+    }
+
+    fn send(&mut self, sample: Sample) -> Result<(), String> {
+        let sender = self.sender.as_ref().ok_or("recorder already finished")?;
+        // A closed channel means the worker stopped on an error, which
+        // `finish` reports; here the flight only learns that it must stop.
+        sender
+            .send(sample)
+            .map_err(|_| "the recording thread stopped; see its error".to_string())
+    }
+}
+
+fn drain<R: Recorder>(mut recorder: R, receiver: Receiver<Sample>) -> Result<R, String> {
+    for sample in receiver {
+        match sample {
+            Sample::Imu(s) => recorder.imu(&s)?,
+            Sample::Groundtruth(state, reference) => {
+                recorder.groundtruth(&state, reference.as_ref())?
+            }
+        }
+    }
+    Ok(recorder)
+}
+
+impl<R: Recorder + Send + 'static> Recorder for BackgroundRecorder<R> {
+    fn imu(&mut self, sample: &ImuSample) -> Result<(), String> {
+        self.send(Sample::Imu(*sample))
+    }
+
+    fn groundtruth(
+        &mut self,
+        state: &GroundTruthState,
+        reference: Option<&PoseStamped>,
+    ) -> Result<(), String> {
+        self.send(Sample::Groundtruth(*state, reference.copied()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn background_recorder_delivers_every_sample_in_order() {
+        let mut background = BackgroundRecorder::spawn(crate::flight::Recording::default());
+        for k in 0..10_000i64 {
+            let sample = ImuSample {
+                timestamp_ns: k,
+                gyro: nalgebra::Vector3::new(k as f64, 0.0, 0.0),
+                accel: nalgebra::Vector3::zeros(),
+            };
+            background.imu(&sample).unwrap();
+        }
+        let recording = background.finish().unwrap();
+        assert_eq!(recording.imu.len(), 10_000);
+        assert!(
+            recording
+                .imu
+                .iter()
+                .enumerate()
+                .all(|(k, s)| s.timestamp_ns == k as i64)
+        );
+    }
+
+    #[test]
+    fn refuses_a_non_empty_folder_without_force() {
+        let dir = tempfile::tempdir().unwrap();
+        let target = dir.path().join("out");
+        fs::create_dir(&target).unwrap();
+        fs::write(target.join("keep.txt"), "precious").unwrap();
+        let err = DatasetDir::create(&target, false).unwrap_err();
+        assert!(err.to_string().contains("not empty"), "{err}");
+        assert_eq!(
+            fs::read_to_string(target.join("keep.txt")).unwrap(),
+            "precious"
+        );
+    }
+
+    #[test]
+    fn an_uncommitted_dataset_leaves_nothing_and_keeps_the_old_one() {
+        let dir = tempfile::tempdir().unwrap();
+        let target = dir.path().join("out");
+        fs::create_dir(&target).unwrap();
+        fs::write(target.join("old.txt"), "old").unwrap();
+        {
+            let staging = DatasetDir::create(&target, true).unwrap();
+            fs::write(staging.path().join("half.csv"), "1,2").unwrap();
+        }
+        assert_eq!(fs::read_to_string(target.join("old.txt")).unwrap(), "old");
+        assert!(!target.join("half.csv").exists());
+        let leftovers: Vec<_> = fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(leftovers, vec![std::ffi::OsString::from("out")]);
+    }
+
+    #[test]
+    fn commit_with_force_replaces_the_old_dataset() {
+        let dir = tempfile::tempdir().unwrap();
+        let target = dir.path().join("out");
+        fs::create_dir(&target).unwrap();
+        fs::write(target.join("old.txt"), "old").unwrap();
+        let staging = DatasetDir::create(&target, true).unwrap();
+        fs::write(staging.path().join("new.txt"), "new").unwrap();
+        assert_eq!(staging.commit().unwrap(), target);
+        assert!(!target.join("old.txt").exists());
+        assert_eq!(fs::read_to_string(target.join("new.txt")).unwrap(), "new");
+        assert_eq!(fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+
+    #[test]
+    fn an_empty_existing_folder_is_filled_without_force() {
+        let dir = tempfile::tempdir().unwrap();
+        let target = dir.path().join("out");
+        fs::create_dir(&target).unwrap();
+        let staging = DatasetDir::create(&target, false).unwrap();
+        fs::write(staging.path().join("a.txt"), "a").unwrap();
+        staging.commit().unwrap();
+        assert!(target.join("a.txt").exists());
+    }
+}
