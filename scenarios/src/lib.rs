@@ -1,1 +1,9 @@
-//! placeholder
+//! Scenarios: the TOML files that describe flights, and the runners that
+//! fly them into datasets (and, later, through the estimators into
+//! verdicts).
+//!
+//! - [`scenario`]: the scenario schema, loading, built-in scenarios.
+//! - [`generate`]: fly a scenario into an EuRoC ASL dataset.
+
+pub mod generate;
+pub mod scenario;

@@ -1,0 +1,180 @@
+//! `muse generate`: fly a scenario and write the dataset.
+//!
+//! The dataset is an EuRoC ASL folder (see [`muse_sim::record`]) plus the
+//! fully resolved `scenario.toml` it was flown from and `trajectory.svg`, a
+//! plot of the ground truth against the reference.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use muse_estimator::data::{GroundTruthState, ImuSample, PoseStamped};
+use muse_reports::trajectory_plot::{Series, write_trajectory_svg};
+use muse_sim::flight::{FlightError, Recorder, fly};
+use muse_sim::record::{BackgroundRecorder, DatasetDir, EurocRecorder, RecordError};
+
+use crate::scenario::{Scenario, ScenarioError};
+
+/// Errors of a generate run.
+#[derive(Debug, thiserror::Error)]
+pub enum GenerateError {
+    /// The scenario is invalid.
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    /// The flight failed.
+    #[error("flight of scenario {name}: {source}")]
+    Flight { name: String, source: FlightError },
+    /// Writing the dataset failed.
+    #[error(transparent)]
+    Record(#[from] RecordError),
+    /// Writing an extra file failed.
+    #[error("cannot write {path}: {message}")]
+    Write { path: PathBuf, message: String },
+}
+
+/// What a generate run produced.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GenerateSummary {
+    /// The dataset folder.
+    pub path: PathBuf,
+    /// Simulated flight time, s.
+    pub simulated_s: f64,
+    /// Wall-clock time of the run, s.
+    pub wall_s: f64,
+    /// IMU samples written.
+    pub imu_samples: usize,
+    /// Ground-truth states written.
+    pub groundtruth_samples: usize,
+    /// Position RMSE of the ground truth against the reference after the
+    /// first second, m (`None` at rest).
+    pub tracking_rmse_m: Option<f64>,
+}
+
+/// Keeps what the summary and the plot need while the flight streams to disk.
+#[derive(Default)]
+struct Tally {
+    imu_samples: usize,
+    groundtruth: Vec<PoseStamped>,
+    reference: Vec<PoseStamped>,
+}
+
+impl Recorder for Tally {
+    fn imu(&mut self, _sample: &ImuSample) -> Result<(), String> {
+        self.imu_samples += 1;
+        Ok(())
+    }
+
+    fn groundtruth(
+        &mut self,
+        state: &GroundTruthState,
+        reference: Option<&PoseStamped>,
+    ) -> Result<(), String> {
+        self.groundtruth.push(PoseStamped {
+            timestamp_ns: state.timestamp_ns,
+            world_from_body: state.world_from_body,
+        });
+        self.reference.extend(reference.copied());
+        Ok(())
+    }
+}
+
+/// Hands every sample to both recorders.
+struct Both<'a>(&'a mut dyn Recorder, &'a mut dyn Recorder);
+
+impl Recorder for Both<'_> {
+    fn imu(&mut self, sample: &ImuSample) -> Result<(), String> {
+        self.0.imu(sample)?;
+        self.1.imu(sample)
+    }
+
+    fn groundtruth(
+        &mut self,
+        state: &GroundTruthState,
+        reference: Option<&PoseStamped>,
+    ) -> Result<(), String> {
+        self.0.groundtruth(state, reference)?;
+        self.1.groundtruth(state, reference)
+    }
+}
+
+/// Position RMSE between ground truth and reference over the poses after
+/// `skip_s`, m; `None` without a reference.
+pub fn tracking_rmse_m(
+    groundtruth: &[PoseStamped],
+    reference: &[PoseStamped],
+    skip_s: f64,
+) -> Option<f64> {
+    let start_ns = groundtruth.first()?.timestamp_ns + (skip_s * 1e9) as i64;
+    let squared: Vec<f64> = groundtruth
+        .iter()
+        .zip(reference)
+        .filter(|(g, _)| g.timestamp_ns >= start_ns)
+        .map(|(g, r)| {
+            (g.world_from_body.translation.vector - r.world_from_body.translation.vector)
+                .norm_squared()
+        })
+        .collect();
+    (!squared.is_empty()).then(|| (squared.iter().sum::<f64>() / squared.len() as f64).sqrt())
+}
+
+/// Flies `scenario` and writes its dataset to `out` (refusing a non-empty
+/// `out` unless `force`); `progress` gets the simulated seconds done.
+pub fn generate(
+    scenario: &Scenario,
+    out: &Path,
+    force: bool,
+    progress: &mut dyn FnMut(f64),
+) -> Result<GenerateSummary, GenerateError> {
+    let started = Instant::now();
+    let (spec, motion) = scenario.build()?;
+    let dataset = DatasetDir::create(out, force)?;
+    let root = dataset.path().to_path_buf();
+    let mut euroc = BackgroundRecorder::spawn(EurocRecorder::create(&root, &spec.imu)?);
+    let mut tally = Tally::default();
+    let flown = fly(&spec, &motion, &mut Both(&mut euroc, &mut tally), progress);
+    let written = euroc.finish().map_err(|message| GenerateError::Write {
+        path: root.clone(),
+        message,
+    });
+    flown.map_err(|source| GenerateError::Flight {
+        name: scenario.name.clone(),
+        source,
+    })?;
+    written?.finish()?;
+
+    let write_error = |path: &Path, message: String| GenerateError::Write {
+        path: path.to_path_buf(),
+        message,
+    };
+    let scenario_path = root.join("scenario.toml");
+    std::fs::write(&scenario_path, scenario.to_toml())
+        .map_err(|e| write_error(&scenario_path, e.to_string()))?;
+    let plot_path = root.join("trajectory.svg");
+    let [lx, ly, _] = spec.arena.spec.size_m;
+    let mut series = vec![Series {
+        label: "ground truth",
+        poses: &tally.groundtruth,
+    }];
+    if !tally.reference.is_empty() {
+        series.push(Series {
+            label: "reference",
+            poses: &tally.reference,
+        });
+    }
+    write_trajectory_svg(
+        &plot_path,
+        &format!("{}: {}", scenario.name, scenario.description),
+        &series,
+        Some([-lx / 2.0, lx / 2.0, -ly / 2.0, ly / 2.0]),
+    )
+    .map_err(|e| write_error(&plot_path, e.to_string()))?;
+
+    let path = dataset.commit()?;
+    Ok(GenerateSummary {
+        path,
+        simulated_s: spec.duration_s,
+        wall_s: started.elapsed().as_secs_f64(),
+        imu_samples: tally.imu_samples,
+        groundtruth_samples: tally.groundtruth.len(),
+        tracking_rmse_m: tracking_rmse_m(&tally.groundtruth, &tally.reference, 1.0),
+    })
+}

@@ -1,0 +1,57 @@
+//! `muse bench`: speed measurements that go into the README. Each target is
+//! run several times and the median reported, since the machine is shared.
+
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+
+use muse_scenarios::generate::generate;
+use muse_scenarios::scenario::Scenario;
+use muse_sim::flight::{Recording, fly};
+
+/// Median of the values (which must not be empty).
+fn median(mut values: Vec<f64>) -> f64 {
+    values.sort_by(f64::total_cmp);
+    values[values.len() / 2]
+}
+
+/// Times `generate` of `scenario` into a temporary folder, and the flight
+/// alone into memory, `repeats` times each; prints simulated seconds per
+/// wall second.
+pub fn bench_generate(scenario: &Scenario, repeats: usize) -> Result<()> {
+    let repeats = repeats.max(1);
+    let dir = tempfile::tempdir().context("temporary folder for the benchmark")?;
+    let (spec, motion) = scenario.build()?;
+    let mut flight_s = Vec::new();
+    let mut generate_s = Vec::new();
+    for i in 0..repeats {
+        let started = Instant::now();
+        let mut recording = Recording::default();
+        fly(&spec, &motion, &mut recording, &mut |_| {})?;
+        flight_s.push(started.elapsed().as_secs_f64());
+
+        let started = Instant::now();
+        generate(
+            scenario,
+            &dir.path().join(format!("run{i}")),
+            false,
+            &mut |_| {},
+        )?;
+        generate_s.push(started.elapsed().as_secs_f64());
+    }
+    let simulated = scenario.duration_s;
+    let (flight, full) = (median(flight_s), median(generate_s));
+    println!(
+        "generate {} ({simulated:.0} s simulated, no cameras, median of {repeats}):",
+        scenario.name
+    );
+    println!(
+        "  flight in memory (physics + control + IMU): {flight:.3} s wall, {:.0}x real time",
+        simulated / flight
+    );
+    println!(
+        "  full generate (flight + EuRoC/TUM files + plot): {full:.3} s wall, {:.0}x real time",
+        simulated / full
+    );
+    Ok(())
+}

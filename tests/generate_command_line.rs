@@ -1,0 +1,129 @@
+//! `muse generate` as a user runs it: the default scenario, the refusal to
+//! overwrite, and errors that name the file and line.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn muse(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_muse"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn text(output: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&output.stdout),
+        String::from_utf8_lossy(&output.stderr)
+    )
+}
+
+#[test]
+fn default_scenario_writes_a_euroc_dataset_readable_back() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("demo");
+    let output = muse(&[
+        "generate",
+        "--out",
+        out.to_str().unwrap(),
+        "--duration",
+        "3",
+    ]);
+    assert!(output.status.success(), "{}", text(&output));
+    assert!(text(&output).contains("tracking RMSE"), "{}", text(&output));
+    let paths = muse_estimator::formats::euroc::EurocPaths::new(&out);
+    let imu = muse_estimator::formats::euroc::read_imu_csv(paths.imu_csv()).unwrap();
+    let truth =
+        muse_estimator::formats::euroc::read_groundtruth_csv(paths.groundtruth_csv()).unwrap();
+    assert_eq!(imu.len(), 600);
+    assert_eq!(truth.len(), 600);
+    let tum = muse_estimator::formats::tum::read_tum(out.join("groundtruth.tum")).unwrap();
+    assert_eq!(tum.len(), 600);
+    let yaml = muse_estimator::formats::yaml::read_kalibr_imu_yaml(out.join("imu.yaml")).unwrap();
+    assert_eq!(yaml.update_rate_hz, 200.0);
+    for file in ["scenario.toml", "trajectory.svg", "mav0/imu0/sensor.yaml"] {
+        assert!(out.join(file).exists(), "{file}");
+    }
+}
+
+#[test]
+fn a_non_empty_output_folder_is_kept_without_force_and_replaced_with_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("data");
+    std::fs::create_dir(&out).unwrap();
+    std::fs::write(out.join("notes.txt"), "mine").unwrap();
+    let refused = muse(&[
+        "generate",
+        "--scenario",
+        "hover",
+        "--out",
+        out.to_str().unwrap(),
+        "--duration",
+        "1",
+    ]);
+    assert!(!refused.status.success());
+    assert!(text(&refused).contains("--force"), "{}", text(&refused));
+    assert_eq!(
+        std::fs::read_to_string(out.join("notes.txt")).unwrap(),
+        "mine"
+    );
+    let forced = muse(&[
+        "generate",
+        "--scenario",
+        "hover",
+        "--out",
+        out.to_str().unwrap(),
+        "--duration",
+        "1",
+        "--force",
+    ]);
+    assert!(forced.status.success(), "{}", text(&forced));
+    assert!(!out.join("notes.txt").exists());
+    assert!(out.join("mav0/imu0/data.csv").exists());
+}
+
+#[test]
+fn a_bad_scenario_file_is_reported_with_file_line_and_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = dir.path().join("bad.toml");
+    std::fs::write(&scenario, "name = \"bad\"\nduration_s = 2.0\n[trajectory]\nkind = \"hover\"\n[imu]\nrate_hertz = 100\n").unwrap();
+    let out = dir.path().join("out");
+    let output = muse(&[
+        "generate",
+        "--scenario",
+        scenario.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!output.status.success());
+    let message = text(&output);
+    assert!(
+        message.contains("bad.toml")
+            && message.contains("line 6")
+            && message.contains("rate_hertz"),
+        "{message}"
+    );
+    assert!(
+        !Path::new(&out).exists(),
+        "nothing is written for a bad scenario"
+    );
+}
+
+#[test]
+fn an_unknown_scenario_name_lists_the_built_in_ones() {
+    let dir = tempfile::tempdir().unwrap();
+    let output = muse(&[
+        "generate",
+        "--scenario",
+        "loop-de-loop",
+        "--out",
+        dir.path().join("o").to_str().unwrap(),
+    ]);
+    assert!(!output.status.success());
+    let message = text(&output);
+    assert!(
+        message.contains("loop-de-loop") && message.contains("figure8"),
+        "{message}"
+    );
+}
