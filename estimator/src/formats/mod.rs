@@ -5,6 +5,8 @@
 //!   standard layout under a dataset root.
 //! - [`tum`]: TUM trajectories (`timestamp tx ty tz qx qy qz qw`).
 //! - [`yaml`]: EuRoC `sensor.yaml` files and Kalibr's `imu.yaml`.
+//! - [`image`]: 8-bit grayscale PNG images, as EuRoC stores its cameras'.
+//! - [`faults`]: the `faults.csv` fault timeline beside a simulated dataset.
 //!
 //! Readers accept the files the real datasets ship (comment headers, spaces
 //! after commas, CRLF line endings, blank trailing lines) and refuse anything
@@ -15,6 +17,8 @@
 //! refuse to read.
 
 pub mod euroc;
+pub mod faults;
+pub mod image;
 mod text_table;
 pub mod tum;
 pub mod yaml;
@@ -222,6 +226,13 @@ pub enum FormatErrorKind {
     #[error("{message}")]
     Yaml {
         /// What is wrong, with the key concerned.
+        message: String,
+    },
+    /// A PNG image cannot be decoded or encoded, or is not what the
+    /// cameras need.
+    #[error("image: {message}")]
+    Image {
+        /// What is wrong.
         message: String,
     },
     /// A value given to a writer that its format cannot hold, or that the

@@ -1,5 +1,5 @@
 //! The one reader and writer behind every text table in [`crate::formats`]
-//! (EuRoC `data.csv`, TUM trajectories).
+//! (EuRoC `data.csv`, TUM trajectories, `faults.csv`).
 //!
 //! It owns what the formats share: line endings (LF or CRLF), a UTF-8 byte
 //! order mark, blank and `#` comment lines, the header check, splitting on
@@ -7,7 +7,8 @@
 //! (timestamps exactly, floats finite), strictly increasing timestamps, the
 //! empty-file check, and on the writing side round-trip float formatting. A
 //! format only declares its columns in a [`TableFormat`] and maps a row's
-//! fields to its sample type.
+//! fields to its sample type. The sensor tables follow [`SENSOR_ROWS`]; a
+//! table of intervals (`faults.csv`) relaxes them with its own [`RowRules`].
 
 use std::fs::File;
 use std::io::{BufRead, BufReader, BufWriter, Write};
@@ -83,6 +84,23 @@ pub(crate) struct TableFormat {
     pub(crate) extra_columns_allowed: bool,
 }
 
+/// What a table requires of its rows as a whole, beyond each row's fields.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct RowRules {
+    /// Whether the time column must strictly increase from row to row
+    /// (otherwise the format checks its own order, if any).
+    pub(crate) strictly_increasing_time: bool,
+    /// Whether a table needs at least one data row.
+    pub(crate) rows_required: bool,
+}
+
+/// The rules of the sensor tables: strictly increasing timestamps and at
+/// least one row.
+pub(crate) const SENSOR_ROWS: RowRules = RowRules {
+    strictly_increasing_time: true,
+    rows_required: true,
+};
+
 impl TableFormat {
     fn header_text(&self) -> String {
         format!(
@@ -110,7 +128,8 @@ impl Row<'_> {
         &self.text[self.fields[index].clone()]
     }
 
-    fn error_at(&self, index: usize, kind: FormatErrorKind) -> FormatError {
+    /// An error located at field `index` (0-based) of this row.
+    pub(crate) fn error_at(&self, index: usize, kind: FormatErrorKind) -> FormatError {
         let byte = self.fields.get(index).map_or(self.text.len(), |f| f.start);
         FormatError::new(
             self.path,
@@ -147,22 +166,31 @@ impl Row<'_> {
     }
 
     fn timestamp_ns(&self) -> Result<i64, FormatError> {
-        let text = self.field(0);
-        let parsed = match self.format.time {
-            TimeColumn::Nanoseconds => text.parse::<i64>().ok(),
-            TimeColumn::Seconds => parse_seconds_ns(text),
-        };
-        parsed.ok_or_else(|| {
-            self.error_at(
-                0,
-                FormatErrorKind::BadNumber {
-                    field: 1,
-                    name: self.format.columns[0],
-                    text: text.to_owned(),
-                    expected: self.format.time.expected(),
-                },
-            )
-        })
+        match self.format.time {
+            TimeColumn::Nanoseconds => self.nanoseconds(0),
+            TimeColumn::Seconds => {
+                parse_seconds_ns(self.field(0)).ok_or_else(|| self.bad_time(0, TimeColumn::Seconds))
+            }
+        }
+    }
+
+    /// The integer nanoseconds in field `index` (0-based).
+    pub(crate) fn nanoseconds(&self, index: usize) -> Result<i64, FormatError> {
+        self.field(index)
+            .parse::<i64>()
+            .map_err(|_| self.bad_time(index, TimeColumn::Nanoseconds))
+    }
+
+    fn bad_time(&self, index: usize, time: TimeColumn) -> FormatError {
+        self.error_at(
+            index,
+            FormatErrorKind::BadNumber {
+                field: index + 1,
+                name: self.format.columns[index],
+                text: self.field(index).to_owned(),
+                expected: time.expected(),
+            },
+        )
     }
 
     /// The finite `f64` in field `index` (0-based).
@@ -236,6 +264,11 @@ impl Row<'_> {
         Ok(SO3::new_normalize(q / scale))
     }
 
+    /// The text in field `index` (0-based), which may be empty.
+    pub(crate) fn optional_text(&self, index: usize) -> &str {
+        self.field(index)
+    }
+
     /// The non-empty text in field `index` (0-based).
     pub(crate) fn text(&self, index: usize) -> Result<&str, FormatError> {
         let text = self.field(index);
@@ -260,6 +293,16 @@ impl Row<'_> {
 pub(crate) fn read_table<T>(
     path: &Path,
     format: &TableFormat,
+    parse_row: impl FnMut(i64, &Row<'_>) -> Result<T, FormatError>,
+) -> Result<Vec<T>, FormatError> {
+    read_table_with(path, format, SENSOR_ROWS, parse_row)
+}
+
+/// [`read_table`] under the given row rules.
+pub(crate) fn read_table_with<T>(
+    path: &Path,
+    format: &TableFormat,
+    rules: RowRules,
     mut parse_row: impl FnMut(i64, &Row<'_>) -> Result<T, FormatError>,
 ) -> Result<Vec<T>, FormatError> {
     let file = File::open(path).map_err(|e| FormatError::io(path, "open", e))?;
@@ -305,6 +348,7 @@ pub(crate) fn read_table<T>(
         row.check_field_count()?;
         let timestamp_ns = row.timestamp_ns()?;
         if let Some(previous_ns) = previous_ns
+            && rules.strictly_increasing_time
             && timestamp_ns <= previous_ns
         {
             return Err(row.error_at(
@@ -325,7 +369,7 @@ pub(crate) fn read_table<T>(
             found: None,
         }));
     }
-    if rows.is_empty() {
+    if rules.rows_required && rows.is_empty() {
         return Err(end_of_file(FormatErrorKind::NoRows));
     }
     Ok(rows)
@@ -513,8 +557,12 @@ pub(crate) fn format_seconds_ns(timestamp_ns: i64) -> String {
 pub(crate) enum Cell<'a> {
     /// A finite number, written in Rust's shortest round-trip form.
     Number(f64),
+    /// An integer (nanoseconds), written as digits.
+    Integer(i64),
     /// A text value such as an image file name.
     Text(&'a str),
+    /// A text value that may be empty.
+    OptionalText(&'a str),
 }
 
 /// Streams rows of a [`TableFormat`] to a file: header first, then one row
@@ -523,6 +571,7 @@ pub(crate) struct TableWriter {
     path: PathBuf,
     out: BufWriter<File>,
     format: &'static TableFormat,
+    rules: RowRules,
     /// Lines written so far, header included.
     lines: usize,
     previous_ns: Option<i64>,
@@ -531,11 +580,21 @@ pub(crate) struct TableWriter {
 impl TableWriter {
     /// Creates (or truncates) the file at `path` and writes the header.
     pub(crate) fn create(path: &Path, format: &'static TableFormat) -> Result<Self, FormatError> {
+        Self::create_with(path, format, SENSOR_ROWS)
+    }
+
+    /// [`TableWriter::create`] under the given row rules.
+    pub(crate) fn create_with(
+        path: &Path,
+        format: &'static TableFormat,
+        rules: RowRules,
+    ) -> Result<Self, FormatError> {
         let file = File::create(path).map_err(|e| FormatError::io(path, "create", e))?;
         let mut writer = Self {
             path: path.to_owned(),
             out: BufWriter::new(file),
             format,
+            rules,
             lines: 0,
             previous_ns: None,
         };
@@ -553,6 +612,7 @@ impl TableWriter {
     ) -> Result<(), FormatError> {
         debug_assert_eq!(cells.len() + 1, self.format.columns.len());
         if let Some(previous_ns) = self.previous_ns
+            && self.rules.strictly_increasing_time
             && timestamp_ns <= previous_ns
         {
             return Err(self.error(FormatErrorKind::TimeNotIncreasing {
@@ -576,7 +636,10 @@ impl TableWriter {
             for cell in cells {
                 match cell {
                     Cell::Number(value) => write!(out, "{separator}{value:?}")?,
-                    Cell::Text(text) => write!(out, "{separator}{text}")?,
+                    Cell::Integer(value) => write!(out, "{separator}{value}")?,
+                    Cell::Text(text) | Cell::OptionalText(text) => {
+                        write!(out, "{separator}{text}")?
+                    }
                 }
             }
             writeln!(out)
@@ -585,10 +648,10 @@ impl TableWriter {
         Ok(())
     }
 
-    /// Flushes the file. A table without rows is refused, as the reader
-    /// refuses it.
+    /// Flushes the file. A table without rows is refused where the rules
+    /// require rows, as the reader refuses it.
     pub(crate) fn finish(mut self) -> Result<(), FormatError> {
-        if self.previous_ns.is_none() {
+        if self.rules.rows_required && self.previous_ns.is_none() {
             return Err(self.error(FormatErrorKind::NoRows));
         }
         self.out
@@ -606,16 +669,18 @@ impl TableWriter {
                     text: format!("{value:?}"),
                 }))
             }
-            Cell::Number(_) => Ok(()),
-            Cell::Text(text) => match text_problem(text, self.format.separator) {
-                Some(reason) => Err(self.error(FormatErrorKind::BadText {
-                    field: index + 1,
-                    name,
-                    text: text.to_owned(),
-                    reason,
-                })),
-                None => Ok(()),
-            },
+            Cell::Number(_) | Cell::Integer(_) | Cell::OptionalText("") => Ok(()),
+            Cell::Text(text) | Cell::OptionalText(text) => {
+                match text_problem(text, self.format.separator) {
+                    Some(reason) => Err(self.error(FormatErrorKind::BadText {
+                        field: index + 1,
+                        name,
+                        text: text.to_owned(),
+                        reason,
+                    })),
+                    None => Ok(()),
+                }
+            }
         }
     }
 
