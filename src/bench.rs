@@ -7,7 +7,9 @@ use anyhow::{Context, Result};
 
 use muse_scenarios::generate::generate;
 use muse_scenarios::scenario::Scenario;
+use muse_sim::dynamics::arena::{Arena, ArenaSpec};
 use muse_sim::flight::{Recording, fly};
+use muse_sim::render::{BenchConfig, benchmark};
 
 /// Median of the values (which must not be empty).
 fn median(mut values: Vec<f64>) -> f64 {
@@ -53,5 +55,27 @@ pub fn bench_generate(scenario: &Scenario, repeats: usize) -> Result<()> {
         "  full generate (flight + EuRoC/TUM files + plot): {full:.3} s wall, {:.0}x real time",
         simulated / full
     );
+    Ok(())
+}
+
+/// Times the renderer alone on stereo pairs in the default room: 376 x 240
+/// and 752 x 480 sharp, and 376 x 240 with 2 and 8 blur sub-frames.
+pub fn bench_render(pairs: usize) -> Result<()> {
+    let arena = Arena::new(ArenaSpec::default())?;
+    for (width, height, subframes_per_view) in
+        [(376, 240, 1), (752, 480, 1), (376, 240, 2), (376, 240, 8)]
+    {
+        let config = BenchConfig {
+            width,
+            height,
+            subframes_per_view,
+            pairs,
+        };
+        let report = benchmark(&arena, &config)?;
+        println!(
+            "render {width} x {height}, {subframes_per_view} sub-frame(s) per eye: {:.0} stereo pairs/s ({:.2} ms mean, {:.2} ms max) on {}",
+            report.pairs_per_s, report.mean_ms, report.max_ms, report.adapter
+        );
+    }
     Ok(())
 }

@@ -9,7 +9,9 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 
+use muse_estimator::formats::image::write_gray_png;
 use muse_scenarios::generate::generate;
+use muse_scenarios::render::{render_frame, side_by_side};
 use muse_scenarios::scenario::{BUILTIN, DEFAULT_SCENARIO, Scenario, builtin};
 
 /// Simulation-driven stress-testing harness for learned uncertainty in
@@ -24,8 +26,12 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Fly a scenario and write an EuRoC ASL dataset (IMU, ground truth,
-    /// calibration) plus TUM trajectories and a plot.
+    /// stereo cameras, calibration, fault timeline) plus TUM trajectories
+    /// and a plot.
     Generate(GenerateArgs),
+    /// Render one stereo frame of a scenario, both eyes side by side, as a
+    /// PNG for a person to look at.
+    Render(RenderArgs),
     /// Measure speed (figures for the README).
     Bench {
         #[command(subcommand)]
@@ -33,41 +39,86 @@ enum Command {
     },
 }
 
-#[derive(Subcommand)]
-enum BenchTarget {
-    /// Throughput of `generate` without cameras, in simulated seconds per
-    /// wall second.
-    Generate {
-        /// Scenario TOML file or built-in name.
-        #[arg(long, value_name = "FILE|NAME")]
-        scenario: Option<String>,
-        /// Simulated duration per run, seconds.
-        #[arg(long, default_value_t = 60.0)]
-        duration: f64,
-        /// Runs; the median is reported.
-        #[arg(long, default_value_t = 5)]
-        repeats: usize,
-    },
-}
-
+/// Which scenario, and the overrides every command accepts.
 #[derive(Args)]
-struct GenerateArgs {
+struct ScenarioArgs {
     /// Scenario TOML file, or the name of a built-in scenario (circle,
     /// figure8, hover, random, square, static). Default: the built-in circle.
     #[arg(long, value_name = "FILE|NAME")]
     scenario: Option<String>,
-    /// Output folder of the dataset.
-    #[arg(long, value_name = "DIR")]
-    out: PathBuf,
     /// Override the scenario's seed.
     #[arg(long, value_name = "N")]
     seed: Option<u64>,
     /// Override the scenario's duration, seconds.
     #[arg(long, value_name = "S")]
     duration: Option<f64>,
+    /// Do not render the cameras (the IMU-only fast path).
+    #[arg(long)]
+    no_camera: bool,
+    /// Render each image at the middle of its exposure, without motion blur.
+    #[arg(long)]
+    no_blur: bool,
+}
+
+impl ScenarioArgs {
+    fn load(&self) -> Result<Scenario> {
+        let mut scenario = load_scenario(self.scenario.as_deref())?;
+        if let Some(seed) = self.seed {
+            scenario.seed = seed;
+        }
+        if let Some(duration) = self.duration {
+            scenario.duration_s = duration;
+        }
+        if self.no_camera {
+            scenario.camera.enabled = false;
+        }
+        if self.no_blur {
+            scenario.camera.motion_blur = false;
+        }
+        Ok(scenario)
+    }
+}
+
+#[derive(Args)]
+struct GenerateArgs {
+    #[command(flatten)]
+    scenario: ScenarioArgs,
+    /// Output folder of the dataset.
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
     /// Replace a non-empty output folder.
     #[arg(long)]
     force: bool,
+}
+
+#[derive(Args)]
+struct RenderArgs {
+    #[command(flatten)]
+    scenario: ScenarioArgs,
+    /// Time of the frame in the flight, seconds.
+    #[arg(long, value_name = "T", default_value_t = 5.0)]
+    time: f64,
+    /// Output PNG: left | right.
+    #[arg(long, value_name = "FILE")]
+    out: PathBuf,
+}
+
+#[derive(Subcommand)]
+enum BenchTarget {
+    /// Throughput of `generate`, in simulated seconds per wall second.
+    Generate {
+        #[command(flatten)]
+        scenario: ScenarioArgs,
+        /// Runs; the median is reported.
+        #[arg(long, default_value_t = 5)]
+        repeats: usize,
+    },
+    /// Stereo render and read-back rate of the renderer.
+    Render {
+        /// Stereo pairs per measurement.
+        #[arg(long, default_value_t = 200)]
+        frames: usize,
+    },
 }
 
 /// Reads a scenario given as a file path or a built-in name.
@@ -90,13 +141,7 @@ fn load_scenario(arg: Option<&str>) -> Result<Scenario> {
 }
 
 fn run_generate(args: &GenerateArgs) -> Result<()> {
-    let mut scenario = load_scenario(args.scenario.as_deref())?;
-    if let Some(seed) = args.seed {
-        scenario.seed = seed;
-    }
-    if let Some(duration) = args.duration {
-        scenario.duration_s = duration;
-    }
+    let scenario = args.scenario.load()?;
     let bar = ProgressBar::new((scenario.duration_s * 1000.0).round().max(1.0) as u64).with_style(
         ProgressStyle::with_template(
             "{msg} [{bar:40}] {pos}/{len} ms simulated, {elapsed} elapsed, eta {eta}",
@@ -111,13 +156,14 @@ fn run_generate(args: &GenerateArgs) -> Result<()> {
     .with_context(|| format!("generating {}", args.out.display()))?;
     bar.finish_and_clear();
     println!(
-        "wrote {}: {:.1} s simulated in {:.2} s wall ({:.0}x real time), {} IMU samples, {} ground-truth states",
+        "wrote {}: {:.1} s simulated in {:.2} s wall ({:.0}x real time), {} IMU samples, {} ground-truth states, {} stereo pairs",
         summary.path.display(),
         summary.simulated_s,
         summary.wall_s,
         summary.simulated_s / summary.wall_s.max(1e-9),
         summary.imu_samples,
-        summary.groundtruth_samples
+        summary.groundtruth_samples,
+        summary.stereo_frames,
     );
     if let Some(rmse) = summary.tracking_rmse_m {
         println!(
@@ -128,21 +174,41 @@ fn run_generate(args: &GenerateArgs) -> Result<()> {
     Ok(())
 }
 
+fn run_render(args: &RenderArgs) -> Result<()> {
+    let scenario = args.scenario.load()?;
+    let frame = render_frame(&scenario, args.time)
+        .with_context(|| format!("rendering {} at {} s", scenario.name, args.time))?;
+    write_gray_png(&args.out, &side_by_side(&frame.left, &frame.right))?;
+    println!(
+        "wrote {}: {} at t = {:.3} s, {} x {} per eye, exposure {:.1} ms in {} sub-frame(s)",
+        args.out.display(),
+        scenario.name,
+        frame.exposure_mid_ns as f64 * 1e-9,
+        frame.left.width,
+        frame.left.height,
+        frame.exposure_ms,
+        frame.subframes
+    );
+    Ok(())
+}
+
 fn main() -> ExitCode {
+    // Mesa's Vulkan loader complains on stderr when XDG_RUNTIME_DIR is unset
+    // (as in containers and CI); any writable folder silences it.
+    if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
+        // SAFETY: the first statement of `main`, before any thread exists.
+        unsafe { std::env::set_var("XDG_RUNTIME_DIR", std::env::temp_dir()) };
+    }
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Generate(args) => run_generate(args),
-        Command::Bench {
-            target:
-                BenchTarget::Generate {
-                    scenario,
-                    duration,
-                    repeats,
-                },
-        } => load_scenario(scenario.as_deref()).and_then(|mut s| {
-            s.duration_s = *duration;
-            bench::bench_generate(&s, *repeats)
-        }),
+        Command::Render(args) => run_render(args),
+        Command::Bench { target } => match target {
+            BenchTarget::Generate { scenario, repeats } => scenario
+                .load()
+                .and_then(|s| bench::bench_generate(&s, *repeats)),
+            BenchTarget::Render { frames } => bench::bench_render(*frames),
+        },
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

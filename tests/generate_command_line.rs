@@ -42,7 +42,18 @@ fn default_scenario_writes_a_euroc_dataset_readable_back() {
     assert_eq!(tum.len(), 600);
     let yaml = muse_estimator::formats::yaml::read_kalibr_imu_yaml(out.join("imu.yaml")).unwrap();
     assert_eq!(yaml.update_rate_hz, 200.0);
-    for file in ["scenario.toml", "trajectory.svg", "mav0/imu0/sensor.yaml"] {
+    let frames = muse_estimator::formats::euroc::read_camera_csv(
+        paths.camera_csv(muse_estimator::formats::euroc::EurocCamera::Cam1),
+    )
+    .unwrap();
+    assert_eq!(frames.len(), 60, "three seconds of stereo at 20 Hz");
+    for file in [
+        "scenario.toml",
+        "trajectory.svg",
+        "mav0/imu0/sensor.yaml",
+        "mav0/cam0/sensor.yaml",
+        "faults.csv",
+    ] {
         assert!(out.join(file).exists(), "{file}");
     }
 }
@@ -125,5 +136,42 @@ fn an_unknown_scenario_name_lists_the_built_in_ones() {
     assert!(
         message.contains("loop-de-loop") && message.contains("figure8"),
         "{message}"
+    );
+}
+
+#[test]
+fn render_writes_both_eyes_side_by_side() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("frame.png");
+    let output = muse(&[
+        "render",
+        "--scenario",
+        "hover",
+        "--time",
+        "2.0",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(output.status.success(), "{}", text(&output));
+    let image = muse_estimator::formats::image::read_gray_png(&out).unwrap();
+    assert_eq!((image.width, image.height), (2 * 376, 240));
+    let mean = image.pixels.iter().map(|&p| p as f64).sum::<f64>() / image.pixels.len() as f64;
+    assert!(
+        mean > 20.0 && mean < 235.0,
+        "a well exposed frame, mean {mean}"
+    );
+    let outside = muse(&[
+        "render",
+        "--scenario",
+        "hover",
+        "--time",
+        "99",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(
+        !outside.status.success() && text(&outside).contains("--time 99"),
+        "{}",
+        text(&outside)
     );
 }

@@ -1,5 +1,6 @@
-//! The same scenario and seed give byte-identical dataset folders; another
-//! seed gives other sensor noise.
+//! The same scenario and seed give byte-identical dataset folders (PNG
+//! images included, rendered on whatever adapter the machine has: llvmpipe
+//! in CI); another seed gives other sensor noise.
 
 mod common;
 
@@ -30,9 +31,10 @@ fn read_tree(root: &Path) -> BTreeMap<String, Vec<u8>> {
     files
 }
 
-fn generate_into(dir: &Path, name: &str, seed: u64) -> BTreeMap<String, Vec<u8>> {
-    let mut scenario = common::scenario(name);
-    scenario.duration_s = 5.0;
+fn generate_into(dir: &Path, name: &str, seed: u64, cameras: bool) -> BTreeMap<String, Vec<u8>> {
+    let mut scenario = common::scenario_with_cameras(name);
+    scenario.camera.enabled = cameras;
+    scenario.duration_s = if cameras { 2.0 } else { 5.0 };
     scenario.seed = seed;
     let out = dir.join(format!("{name}-{seed}-{}", dir.read_dir().unwrap().count()));
     generate(&scenario, &out, false, &mut |_| {}).unwrap();
@@ -42,9 +44,14 @@ fn generate_into(dir: &Path, name: &str, seed: u64) -> BTreeMap<String, Vec<u8>>
 #[test]
 fn same_scenario_and_seed_give_byte_identical_folders() {
     let dir = tempfile::tempdir().unwrap();
-    for name in ["random", "static", "replay_kaist_circle"] {
-        let first = generate_into(dir.path(), name, 9);
-        let second = generate_into(dir.path(), name, 9);
+    for (name, cameras) in [
+        ("random", false),
+        ("static", false),
+        ("replay_kaist_circle", false),
+        ("circle", true),
+    ] {
+        let first = generate_into(dir.path(), name, 9, cameras);
+        let second = generate_into(dir.path(), name, 9, cameras);
         assert!(
             first.contains_key("mav0/imu0/data.csv"),
             "{name}: {:?}",
@@ -52,6 +59,13 @@ fn same_scenario_and_seed_give_byte_identical_folders() {
         );
         assert!(first.contains_key("mav0/state_groundtruth_estimate0/data.csv"));
         assert!(first.contains_key("groundtruth.tum"));
+        if cameras {
+            let images = first
+                .keys()
+                .filter(|k| k.starts_with("mav0/cam1/data/"))
+                .count();
+            assert_eq!(images, 40, "{name}: two seconds at 20 Hz");
+        }
         assert_eq!(
             first.keys().collect::<Vec<_>>(),
             second.keys().collect::<Vec<_>>(),
@@ -69,8 +83,8 @@ fn same_scenario_and_seed_give_byte_identical_folders() {
 #[test]
 fn another_seed_gives_other_imu_noise_on_the_same_flight() {
     let dir = tempfile::tempdir().unwrap();
-    let a = generate_into(dir.path(), "circle", 1);
-    let b = generate_into(dir.path(), "circle", 2);
+    let a = generate_into(dir.path(), "circle", 1, false);
+    let b = generate_into(dir.path(), "circle", 2, false);
     assert_ne!(a["mav0/imu0/data.csv"], b["mav0/imu0/data.csv"]);
     let poses = |tree: &BTreeMap<String, Vec<u8>>| tree["reference.tum"].clone();
     assert_eq!(

@@ -8,9 +8,14 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use muse_estimator::data::{GroundTruthState, ImuSample, PoseStamped};
+use muse_estimator::lie::SE3;
 use muse_reports::trajectory_plot::{Series, write_trajectory_svg};
-use muse_sim::flight::{FlightError, Recorder, fly};
-use muse_sim::record::{BackgroundRecorder, DatasetDir, EurocRecorder, RecordError};
+use muse_sim::camera::StereoImages;
+use muse_sim::faults::{FaultError, FaultInjector};
+use muse_sim::flight::{FlightError, FlightSpec, Recorder, fly};
+use muse_sim::record::{
+    BackgroundRecorder, CameraCalibrations, DatasetDir, EurocRecorder, RecordError,
+};
 
 use crate::scenario::{Scenario, ScenarioError};
 
@@ -42,6 +47,8 @@ pub struct GenerateSummary {
     pub wall_s: f64,
     /// IMU samples written.
     pub imu_samples: usize,
+    /// Stereo pairs written.
+    pub stereo_frames: usize,
     /// Ground-truth states written.
     pub groundtruth_samples: usize,
     /// Position RMSE of the ground truth against the reference after the
@@ -53,6 +60,7 @@ pub struct GenerateSummary {
 #[derive(Default)]
 struct Tally {
     imu_samples: usize,
+    stereo_frames: usize,
     groundtruth: Vec<PoseStamped>,
     reference: Vec<PoseStamped>,
 }
@@ -75,6 +83,11 @@ impl Recorder for Tally {
         self.reference.extend(reference.copied());
         Ok(())
     }
+
+    fn stereo(&mut self, _images: &StereoImages) -> Result<(), String> {
+        self.stereo_frames += 1;
+        Ok(())
+    }
 }
 
 /// Hands every sample to both recorders.
@@ -94,6 +107,33 @@ impl Recorder for Both<'_> {
         self.0.groundtruth(state, reference)?;
         self.1.groundtruth(state, reference)
     }
+
+    fn stereo(&mut self, images: &StereoImages) -> Result<(), String> {
+        self.0.stereo(images)?;
+        self.1.stereo(images)
+    }
+}
+
+/// The camera calibrations a dataset states: the rig's, with the
+/// extrinsic-error fault's perturbation `body_from_cam0 * E` applied to
+/// what is written (the renderer keeps the true extrinsics).
+pub fn camera_calibrations(spec: &FlightSpec) -> Result<CameraCalibrations, FaultError> {
+    let injector = FaultInjector::new(
+        &spec.faults,
+        spec.seed,
+        spec.duration_s,
+        spec.lighting.lights.len(),
+    )?;
+    let error = injector.extrinsic_error().unwrap_or_else(SE3::identity);
+    let body_from_cam0 = spec.camera.body_from_cam0() * error;
+    Ok(CameraCalibrations {
+        calibration: spec.camera.calibration(),
+        body_from_cam: [
+            body_from_cam0,
+            body_from_cam0 * spec.camera.cam0_from_cam1(),
+        ],
+        rate_hz: spec.camera.rate_hz,
+    })
 }
 
 /// Position RMSE between ground truth and reference over the poses after
@@ -128,7 +168,21 @@ pub fn generate(
     let (spec, motion) = scenario.build()?;
     let dataset = DatasetDir::create(out, force)?;
     let root = dataset.path().to_path_buf();
-    let mut euroc = BackgroundRecorder::spawn(EurocRecorder::create(&root, &spec.imu)?);
+    let cameras = match spec.camera.enabled {
+        true => Some(
+            camera_calibrations(&spec).map_err(|source| GenerateError::Flight {
+                name: scenario.name.clone(),
+                source: source.into(),
+            })?,
+        ),
+        false => None,
+    };
+    let mut euroc = BackgroundRecorder::spawn(EurocRecorder::create(
+        &root,
+        &spec.imu,
+        cameras.as_ref(),
+        &spec.faults.records(),
+    )?);
     let mut tally = Tally::default();
     let flown = fly(&spec, &motion, &mut Both(&mut euroc, &mut tally), progress);
     let written = euroc.finish().map_err(|message| GenerateError::Write {
@@ -174,6 +228,7 @@ pub fn generate(
         simulated_s: spec.duration_s,
         wall_s: started.elapsed().as_secs_f64(),
         imu_samples: tally.imu_samples,
+        stereo_frames: tally.stereo_frames,
         groundtruth_samples: tally.groundtruth.len(),
         tracking_rmse_m: tracking_rmse_m(&tally.groundtruth, &tally.reference, 1.0),
     })

@@ -4,6 +4,8 @@
 //!
 //! - [`scenario`]: the scenario schema, loading, built-in scenarios.
 //! - [`generate`]: fly a scenario into an EuRoC ASL dataset.
+//! - [`render`]: one stereo frame of a scenario, for viewing.
 
 pub mod generate;
+pub mod render;
 pub mod scenario;

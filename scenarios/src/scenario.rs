@@ -18,6 +18,9 @@
 //! [controller]            # optional: ControllerGains
 //! [imu]                   # optional: ImuSpec (EuRoC ADIS16448 at 200 Hz)
 //! [rates]                 # optional: physics and ground-truth rates
+//! [camera]                # optional: CameraSpec (EuRoC-like stereo at 20 Hz)
+//! [lighting]              # optional: ambient and point lights
+//! [[faults]]              # optional, repeated: FaultSchedule entries
 //! ```
 //!
 //! Unknown keys are errors. A replay names its recording relative to the
@@ -30,11 +33,14 @@ use serde::{Deserialize, Serialize};
 
 use muse_estimator::formats::FormatError;
 use muse_estimator::formats::tum::read_tum;
+use muse_sim::camera::rig::CameraSpec;
 use muse_sim::control::geometric::ControllerGains;
 use muse_sim::dynamics::arena::{Arena, ArenaError, ArenaSpec};
 use muse_sim::dynamics::vehicle::VehicleParams;
+use muse_sim::faults::FaultSchedule;
 use muse_sim::flight::{FlightSpec, Motion, Rates};
 use muse_sim::imu::ImuSpec;
+use muse_sim::render::LightingSpec;
 use muse_sim::trajectory::{
     Circle, CircleParams, Figure8, Figure8Params, Hover, HoverParams, RandomLoop, RandomParams,
     Replay, ReplayParams, Square, SquareParams, Trajectory, TrajectoryError,
@@ -71,6 +77,16 @@ pub struct Scenario {
     /// Physics and ground-truth rates.
     #[serde(default)]
     pub rates: Rates,
+    /// The stereo camera.
+    #[serde(default)]
+    pub camera: CameraSpec,
+    /// The room's lights; by default a grid of ceiling lights sized to the
+    /// room.
+    #[serde(default)]
+    pub lighting: Option<LightingSpec>,
+    /// Faults injected into the sensors (`[[faults]]` tables).
+    #[serde(default)]
+    pub faults: FaultSchedule,
     /// Folder that relative paths in the scenario are resolved against:
     /// the scenario file's folder (not part of the file).
     #[serde(skip)]
@@ -195,6 +211,14 @@ impl Scenario {
         }
     }
 
+    /// The lighting of the scenario: `[lighting]` if given, else ceiling
+    /// lights in a grid over the room.
+    pub fn lighting(&self) -> LightingSpec {
+        self.lighting
+            .clone()
+            .unwrap_or_else(|| LightingSpec::ceiling_grid(&self.arena))
+    }
+
     /// The arena of the scenario.
     pub fn arena(&self) -> Result<Arena, ScenarioError> {
         Arena::new(self.arena.clone()).map_err(|e: ArenaError| self.invalid(e))
@@ -250,7 +274,15 @@ impl Scenario {
             rates: self.rates.clone(),
             duration_s: self.duration_s,
             seed: self.seed,
+            camera: self.camera.clone(),
+            lighting: self.lighting(),
+            faults: self.faults.clone(),
         };
+        self.camera.validate().map_err(|e| self.invalid(e))?;
+        let light_count = spec.lighting.lights.len();
+        self.faults
+            .validate(self.duration_s, light_count)
+            .map_err(|e| self.invalid(e))?;
         Ok((spec, motion))
     }
 

@@ -5,12 +5,16 @@
 
 use nalgebra::{UnitQuaternion, Vector3, Vector4};
 
+use crate::camera::rig::CameraSpec;
+use crate::camera::{CameraPipelineError, FrameOutcome, StereoCamera, StereoImages};
 use crate::control::geometric::{ControllerGains, GeometricController};
 use crate::dynamics::GRAVITY_M_S2;
 use crate::dynamics::arena::Arena;
 use crate::dynamics::vehicle::{VehicleError, VehicleParams};
 use crate::dynamics::world::{BodyState, QuadrotorWorld};
+use crate::faults::{FaultError, FaultInjector, FaultSchedule};
 use crate::imu::{ImuModel, ImuSpec};
+use crate::render::LightingSpec;
 use crate::trajectory::{FlatState, Trajectory};
 use muse_estimator::data::{GroundTruthState, ImuSample, PoseStamped};
 use muse_estimator::lie::SE3;
@@ -58,6 +62,27 @@ pub enum Motion {
     },
 }
 
+impl Motion {
+    /// Where the body is planned to be at `t_ns`: the reference pose
+    /// (position and yaw) when tracking, the resting pose at rest (a vehicle
+    /// of the given half height on the floor).
+    pub fn planned_body_pose(&self, t_ns: i64, half_height_m: f64) -> SE3 {
+        match self {
+            Motion::Track(trajectory) => {
+                reference_pose(t_ns, &trajectory.sample(t_ns as f64 / NS_PER_S as f64))
+                    .world_from_body
+            }
+            Motion::Rest {
+                position_xy_m,
+                yaw_rad,
+            } => SE3::from_parts(
+                Vector3::new(position_xy_m[0], position_xy_m[1], half_height_m).into(),
+                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), *yaw_rad),
+            ),
+        }
+    }
+}
+
 /// Everything a flight needs besides its motion.
 pub struct FlightSpec {
     /// The room.
@@ -74,6 +99,12 @@ pub struct FlightSpec {
     pub duration_s: f64,
     /// Seed of every random draw of the flight.
     pub seed: u64,
+    /// The stereo camera (rendered only when `camera.enabled`).
+    pub camera: CameraSpec,
+    /// The room's lights.
+    pub lighting: LightingSpec,
+    /// Faults injected into the sensors.
+    pub faults: FaultSchedule,
 }
 
 /// Errors that stop a flight.
@@ -107,6 +138,12 @@ pub enum FlightError {
         "the vehicle left the reference by {error_m:.2} m at t = {time_s:.2} s: the trajectory is too aggressive for this vehicle"
     )]
     LostTrack { time_s: f64, error_m: f64 },
+    /// The fault schedule is invalid.
+    #[error(transparent)]
+    Faults(#[from] FaultError),
+    /// The camera could not be set up or failed to render.
+    #[error(transparent)]
+    Camera(#[from] CameraPipelineError),
     /// The recorder failed (e.g. a write error).
     #[error("recording failed: {0}")]
     Recorder(String),
@@ -123,6 +160,8 @@ pub trait Recorder {
         state: &GroundTruthState,
         reference: Option<&PoseStamped>,
     ) -> Result<(), String>;
+    /// One stereo pair (not called for dropped frames).
+    fn stereo(&mut self, images: &StereoImages) -> Result<(), String>;
 }
 
 /// A whole flight kept in memory.
@@ -134,6 +173,9 @@ pub struct Recording {
     pub groundtruth: Vec<GroundTruthState>,
     /// Reference poses at the ground-truth stamps (empty at rest).
     pub reference: Vec<PoseStamped>,
+    /// Stereo pairs (about 180 kB each at 376 x 240: keep flights with
+    /// cameras short when recording into memory).
+    pub frames: Vec<StereoImages>,
 }
 
 impl Recorder for Recording {
@@ -149,6 +191,11 @@ impl Recorder for Recording {
     ) -> Result<(), String> {
         self.groundtruth.push(*state);
         self.reference.extend(reference.copied());
+        Ok(())
+    }
+
+    fn stereo(&mut self, images: &StereoImages) -> Result<(), String> {
+        self.frames.push(images.clone());
         Ok(())
     }
 }
@@ -170,6 +217,19 @@ pub fn reference_pose(timestamp_ns: i64, reference: &FlatState) -> PoseStamped {
 pub fn fly(
     spec: &FlightSpec,
     motion: &Motion,
+    recorder: &mut dyn Recorder,
+    progress: &mut dyn FnMut(f64),
+) -> Result<(), FlightError> {
+    fly_for(spec, motion, spec.duration_s, recorder, progress)
+}
+
+/// Flies only the first `duration_s` seconds of the flight `spec`
+/// describes (at most `spec.duration_s`; the fault schedule is still
+/// checked against the whole flight).
+pub fn fly_for(
+    spec: &FlightSpec,
+    motion: &Motion,
+    duration_s: f64,
     recorder: &mut dyn Recorder,
     progress: &mut dyn FnMut(f64),
 ) -> Result<(), FlightError> {
@@ -196,7 +256,7 @@ pub fn fly(
     }
     let dt_ns = (NS_PER_S as f64 / physics_hz) as i64;
     let dt_s = dt_ns as f64 / NS_PER_S as f64;
-    let steps = (spec.duration_s * physics_hz).round() as u64;
+    let steps = (duration_s.clamp(0.0, spec.duration_s) * physics_hz).round() as u64;
 
     let controller = GeometricController::new(&spec.vehicle, &spec.gains);
     let (initial, rotor_speeds) = match motion {
@@ -204,17 +264,9 @@ pub fn fly(
             check_clearance(spec, trajectory.as_ref())?;
             controller.feedforward_state(&trajectory.sample(-dt_s))
         }
-        Motion::Rest {
-            position_xy_m,
-            yaw_rad,
-        } => {
-            let [x, y] = *position_xy_m;
-            let z = spec.vehicle.collision_half_extents_m[2];
+        Motion::Rest { .. } => {
             let state = BodyState {
-                world_from_body: SE3::from_parts(
-                    Vector3::new(x, y, z).into(),
-                    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), *yaw_rad),
-                ),
+                world_from_body: motion.planned_body_pose(0, spec.vehicle.half_height_m()),
                 velocity_world: Vector3::zeros(),
                 angular_velocity_body: Vector3::zeros(),
             };
@@ -249,7 +301,30 @@ pub fn fly(
         }
     }
     let mut imu = ImuModel::new(&spec.imu, spec.seed);
+    let injector = FaultInjector::new(
+        &spec.faults,
+        spec.seed,
+        spec.duration_s,
+        spec.lighting.lights.len(),
+    )?;
+    let mut camera = if spec.camera.enabled {
+        steps_per_sample("camera.rate_hz", spec.camera.rate_hz, physics_hz)?;
+        Some(StereoCamera::new(
+            &spec.camera,
+            &spec.arena,
+            &spec.lighting,
+            spec.seed,
+        )?)
+    } else {
+        None
+    };
+    // Where the camera is planned to be: what places an occluder across its
+    // view before the flight gets there.
+    let body_from_cam0 = spec.camera.body_from_cam0();
+    let half_height_m = spec.vehicle.half_height_m();
+    let planned_camera = |t_ns: i64| motion.planned_body_pose(t_ns, half_height_m) * body_from_cam0;
     let steps_per_progress = physics_hz.round().max(1.0) as u64;
+    let mut imu_index = 0u64;
 
     for step in 0..steps {
         let timestamp_ns = step as i64 * dt_ns;
@@ -270,23 +345,37 @@ pub fn fly(
         };
         let kinematics = world.step(&command);
         let mut biases = imu.biases();
+        let effects = injector.imu_effects(timestamp_ns, imu_index);
         if step % imu_every == 0 {
+            // Every sample is drawn, dropped or not, so a fault never shifts
+            // the noise of the samples around it.
             let (sample, carried) = imu.sample(&kinematics, timestamp_ns);
             biases = carried;
-            recorder.imu(&sample).map_err(FlightError::Recorder)?;
+            if let Some(faulted) = effects.apply(&sample) {
+                recorder.imu(&faulted).map_err(FlightError::Recorder)?;
+            }
+            imu_index += 1;
         }
         if step % groundtruth_every == 0 {
             let truth = GroundTruthState {
                 timestamp_ns,
                 world_from_body: kinematics.world_from_body,
                 velocity_world: kinematics.velocity_world,
-                gyro_bias: biases.gyro,
-                accel_bias: biases.accel,
+                gyro_bias: biases.gyro + effects.gyro_bias_offset,
+                accel_bias: biases.accel + effects.accel_bias_offset,
             };
             let reference = reference.map(|r| reference_pose(timestamp_ns, &r));
             recorder
                 .groundtruth(&truth, reference.as_ref())
                 .map_err(FlightError::Recorder)?;
+        }
+        if let Some(camera) = camera.as_mut() {
+            camera.push_pose(timestamp_ns, kinematics.world_from_body);
+            while let Some(outcome) = camera.poll(&injector, &planned_camera)? {
+                if let FrameOutcome::Taken(images) = outcome {
+                    recorder.stereo(&images).map_err(FlightError::Recorder)?;
+                }
+            }
         }
         if (step + 1) % steps_per_progress == 0 {
             progress((step + 1) as f64 * dt_s);

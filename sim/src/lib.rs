@@ -5,9 +5,12 @@
 //! the arena floor. (rapier's default gravity is -Y; this crate always passes
 //! its own z-up gravity.)
 
+pub mod camera;
 pub mod control;
 pub mod dynamics;
+pub mod faults;
 pub mod flight;
 pub mod imu;
 pub mod record;
+pub mod render;
 pub mod trajectory;

@@ -8,10 +8,13 @@
 //! Layout written ([`EurocRecorder`]):
 //! ```text
 //! OUT/mav0/imu0/{data.csv, sensor.yaml}
+//! OUT/mav0/cam0/{data.csv, sensor.yaml, data/<ns>.png}   left camera (with cameras)
+//! OUT/mav0/cam1/{data.csv, sensor.yaml, data/<ns>.png}   right camera
 //! OUT/mav0/state_groundtruth_estimate0/{data.csv, sensor.yaml}
 //! OUT/groundtruth.tum      ground truth world_from_body, TUM
 //! OUT/reference.tum        the reference the controller tracked, TUM
 //! OUT/imu.yaml             the IMU noise, Kalibr format
+//! OUT/faults.csv           the fault timeline (header only without faults)
 //! ```
 
 use std::fs;
@@ -21,13 +24,20 @@ use std::thread::JoinHandle;
 
 use muse_estimator::data::{GroundTruthState, ImuSample, PoseStamped};
 use muse_estimator::formats::FormatError;
-use muse_estimator::formats::euroc::{EurocPaths, GroundTruthCsvWriter, ImuCsvWriter};
+use muse_estimator::formats::euroc::{
+    CameraCsvWriter, EurocCamera, EurocPaths, GroundTruthCsvWriter, ImuCsvWriter,
+    euroc_image_filename,
+};
+use muse_estimator::formats::faults::{FaultRecord, write_faults_csv};
+use muse_estimator::formats::image::write_gray_png;
 use muse_estimator::formats::tum::TumWriter;
 use muse_estimator::formats::yaml::{
-    KalibrImuYaml, SensorDetails, SensorYaml, write_kalibr_imu_yaml, write_sensor_yaml,
+    CameraCalibration, KalibrImuYaml, SensorDetails, SensorYaml, write_kalibr_imu_yaml,
+    write_sensor_yaml,
 };
 use muse_estimator::lie::SE3;
 
+use crate::camera::StereoImages;
 use crate::flight::Recorder;
 use crate::imu::ImuSpec;
 
@@ -145,6 +155,8 @@ fn sibling(target: &Path, kind: &str) -> PathBuf {
 
 /// Streams a flight into an EuRoC ASL folder (see the module docs).
 pub struct EurocRecorder {
+    paths: EurocPaths,
+    cameras: Option<[CameraCsvWriter; 2]>,
     imu: ImuCsvWriter,
     groundtruth: GroundTruthCsvWriter,
     groundtruth_tum: TumWriter,
@@ -154,14 +166,25 @@ pub struct EurocRecorder {
 }
 
 impl EurocRecorder {
-    /// Creates the folder layout under `root` and writes the calibration
-    /// files of the IMU.
-    pub fn create(root: &Path, imu: &ImuSpec) -> Result<Self, RecordError> {
+    /// Creates the folder layout under `root`, writes the calibration files
+    /// of the IMU and, with `camera`, of both cameras, and the fault
+    /// timeline `faults.csv`.
+    pub fn create(
+        root: &Path,
+        imu: &ImuSpec,
+        camera: Option<&CameraCalibrations>,
+        faults: &[FaultRecord],
+    ) -> Result<Self, RecordError> {
         let paths = EurocPaths::new(root);
         for csv in [paths.imu_csv(), paths.groundtruth_csv()] {
             let folder = csv.parent().unwrap_or(root);
             fs::create_dir_all(folder).map_err(io_error("create", folder))?;
         }
+        write_faults_csv(root.join("faults.csv"), faults)?;
+        let cameras = match camera {
+            Some(calibrations) => Some(write_camera_calibrations(&paths, calibrations)?),
+            None => None,
+        };
         write_sensor_yaml(
             paths.imu_sensor_yaml(),
             &SensorYaml {
@@ -192,18 +215,25 @@ impl EurocRecorder {
         )?;
         let reference_path = root.join("reference.tum");
         Ok(Self {
+            cameras,
             imu: ImuCsvWriter::create(paths.imu_csv())?,
             groundtruth: GroundTruthCsvWriter::create(paths.groundtruth_csv())?,
             groundtruth_tum: TumWriter::create(root.join("groundtruth.tum"))?,
             reference_tum: TumWriter::create(&reference_path)?,
             references: 0,
             reference_path,
+            paths,
         })
     }
 
     /// Flushes every file. A flight at rest has no reference, and writes no
     /// `reference.tum`.
     pub fn finish(self) -> Result<(), RecordError> {
+        if let Some(cameras) = self.cameras {
+            for csv in cameras {
+                csv.finish()?;
+            }
+        }
         self.imu.finish()?;
         self.groundtruth.finish()?;
         self.groundtruth_tum.finish()?;
@@ -243,12 +273,74 @@ impl Recorder for EurocRecorder {
         }
         Ok(())
     }
+
+    fn stereo(&mut self, images: &StereoImages) -> Result<(), String> {
+        let cameras = self
+            .cameras
+            .as_mut()
+            .ok_or("stereo images for a recording without cameras")?;
+        let filename = euroc_image_filename(images.timestamp_ns);
+        for (eye, (camera, image)) in [
+            (EurocCamera::Cam0, &images.left),
+            (EurocCamera::Cam1, &images.right),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            write_gray_png(self.paths.camera_image(camera, &filename), image)
+                .map_err(|e| e.to_string())?;
+            cameras[eye]
+                .push(images.timestamp_ns, &filename)
+                .map_err(|e| e.to_string())?;
+        }
+        Ok(())
+    }
+}
+
+/// The calibrations written for the two cameras: intrinsics and the
+/// `body_from_cam` extrinsics as written (an extrinsic-error fault makes
+/// them differ from the ones rendered with).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CameraCalibrations {
+    /// Intrinsics and distortion of both cameras.
+    pub calibration: CameraCalibration,
+    /// `body_from_cam0` and `body_from_cam1`.
+    pub body_from_cam: [SE3; 2],
+    /// Frame rate, Hz.
+    pub rate_hz: f64,
+}
+
+/// Writes each camera's `sensor.yaml`, creates its image folder and opens
+/// its `data.csv`.
+fn write_camera_calibrations(
+    paths: &EurocPaths,
+    cameras: &CameraCalibrations,
+) -> Result<[CameraCsvWriter; 2], RecordError> {
+    let open = |eye: usize, camera: EurocCamera| -> Result<CameraCsvWriter, RecordError> {
+        let folder = paths.camera_image_dir(camera);
+        fs::create_dir_all(&folder).map_err(io_error("create", &folder))?;
+        write_sensor_yaml(
+            paths.camera_sensor_yaml(camera),
+            &SensorYaml {
+                comment: format!(
+                    "MUSE simulated {} (rectified pinhole, wgpu render)",
+                    camera.folder_name()
+                ),
+                body_from_sensor: cameras.body_from_cam[eye],
+                rate_hz: Some(cameras.rate_hz),
+                details: SensorDetails::Camera(cameras.calibration),
+            },
+        )?;
+        Ok(CameraCsvWriter::create(paths.camera_csv(camera))?)
+    };
+    Ok([open(0, EurocCamera::Cam0)?, open(1, EurocCamera::Cam1)?])
 }
 
 /// One sample in flight to a background recorder.
 enum Sample {
     Imu(ImuSample),
     Groundtruth(GroundTruthState, Option<PoseStamped>),
+    Stereo(Box<StereoImages>),
 }
 
 /// Samples buffered between the flight and the writing thread.
@@ -299,6 +391,7 @@ fn drain<R: Recorder>(mut recorder: R, receiver: Receiver<Sample>) -> Result<R, 
             Sample::Groundtruth(state, reference) => {
                 recorder.groundtruth(&state, reference.as_ref())?
             }
+            Sample::Stereo(images) => recorder.stereo(&images)?,
         }
     }
     Ok(recorder)
@@ -315,6 +408,10 @@ impl<R: Recorder + Send + 'static> Recorder for BackgroundRecorder<R> {
         reference: Option<&PoseStamped>,
     ) -> Result<(), String> {
         self.send(Sample::Groundtruth(*state, reference.copied()))
+    }
+
+    fn stereo(&mut self, images: &StereoImages) -> Result<(), String> {
+        self.send(Sample::Stereo(Box::new(images.clone())))
     }
 }
 
