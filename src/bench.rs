@@ -43,16 +43,26 @@ pub fn bench_generate(scenario: &Scenario, repeats: usize) -> Result<()> {
     }
     let simulated = scenario.duration_s;
     let (flight, full) = (median(flight_s), median(generate_s));
+    let cameras = match (scenario.camera.enabled, scenario.camera.motion_blur) {
+        (false, _) => "no cameras".to_string(),
+        (true, blur) => format!(
+            "stereo {}x{} at {} Hz, motion blur {}",
+            scenario.camera.resolution[0],
+            scenario.camera.resolution[1],
+            scenario.camera.rate_hz,
+            if blur { "on" } else { "off" }
+        ),
+    };
     println!(
-        "generate {} ({simulated:.0} s simulated, no cameras, median of {repeats}):",
+        "generate {} ({simulated:.0} s simulated, {cameras}, median of {repeats}):",
         scenario.name
     );
     println!(
-        "  flight in memory (physics + control + IMU): {flight:.3} s wall, {:.0}x real time",
+        "  flight in memory (physics, control, sensors): {flight:.3} s wall, {:.1}x real time",
         simulated / flight
     );
     println!(
-        "  full generate (flight + EuRoC/TUM files + plot): {full:.3} s wall, {:.0}x real time",
+        "  full generate (flight and every file): {full:.3} s wall, {:.1}x real time",
         simulated / full
     );
     Ok(())

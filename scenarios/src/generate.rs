@@ -136,6 +136,15 @@ pub fn camera_calibrations(spec: &FlightSpec) -> Result<CameraCalibrations, Faul
     })
 }
 
+/// The scenario as flown: every default filled in, the room's default
+/// lights included.
+fn flown_scenario(scenario: &Scenario) -> Scenario {
+    Scenario {
+        lighting: Some(scenario.lighting()),
+        ..scenario.clone()
+    }
+}
+
 /// Position RMSE between ground truth and reference over the poses after
 /// `skip_s`, m; `None` without a reference.
 pub fn tracking_rmse_m(
@@ -200,7 +209,7 @@ pub fn generate(
         message,
     };
     let scenario_path = root.join("scenario.toml");
-    std::fs::write(&scenario_path, scenario.to_toml())
+    std::fs::write(&scenario_path, flown_scenario(scenario).to_toml())
         .map_err(|e| write_error(&scenario_path, e.to_string()))?;
     let plot_path = root.join("trajectory.svg");
     let [lx, ly, _] = spec.arena.spec.size_m;

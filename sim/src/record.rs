@@ -343,14 +343,19 @@ enum Sample {
     Stereo(Box<StereoImages>),
 }
 
-/// Samples buffered between the flight and the writing thread.
-const BACKGROUND_QUEUE: usize = 4096;
+/// Samples sent to the writing thread at once: batching keeps the two
+/// threads from waking each other for every sample.
+const BACKGROUND_BATCH: usize = 512;
+
+/// Batches in flight between the flight and the writing thread.
+const BACKGROUND_QUEUE: usize = 8;
 
 /// Runs a recorder on its own thread, so that formatting and writing files
 /// overlaps with the simulation (on the machine's second core). Samples
 /// arrive in order, so the files are the same as with the recorder inline.
 pub struct BackgroundRecorder<R: Recorder + Send + 'static> {
-    sender: Option<SyncSender<Sample>>,
+    sender: Option<SyncSender<Vec<Sample>>>,
+    batch: Vec<Sample>,
     worker: JoinHandle<Result<R, String>>,
 }
 
@@ -361,6 +366,7 @@ impl<R: Recorder + Send + 'static> BackgroundRecorder<R> {
         let worker = std::thread::spawn(move || drain(recorder, receiver));
         Self {
             sender: Some(sender),
+            batch: Vec::with_capacity(BACKGROUND_BATCH),
             worker,
         }
     }
@@ -368,6 +374,8 @@ impl<R: Recorder + Send + 'static> BackgroundRecorder<R> {
     /// Waits for every sample to be recorded and hands the recorder back,
     /// or the first error it met.
     pub fn finish(mut self) -> Result<R, String> {
+        // A send error means the worker stopped early; joining reports why.
+        let _ = self.flush();
         self.sender = None;
         self.worker
             .join()
@@ -375,17 +383,26 @@ impl<R: Recorder + Send + 'static> BackgroundRecorder<R> {
     }
 
     fn send(&mut self, sample: Sample) -> Result<(), String> {
+        self.batch.push(sample);
+        if self.batch.len() >= BACKGROUND_BATCH {
+            self.flush()?;
+        }
+        Ok(())
+    }
+
+    fn flush(&mut self) -> Result<(), String> {
         let sender = self.sender.as_ref().ok_or("recorder already finished")?;
+        let batch = std::mem::replace(&mut self.batch, Vec::with_capacity(BACKGROUND_BATCH));
         // A closed channel means the worker stopped on an error, which
         // `finish` reports; here the flight only learns that it must stop.
         sender
-            .send(sample)
+            .send(batch)
             .map_err(|_| "the recording thread stopped; see its error".to_string())
     }
 }
 
-fn drain<R: Recorder>(mut recorder: R, receiver: Receiver<Sample>) -> Result<R, String> {
-    for sample in receiver {
+fn drain<R: Recorder>(mut recorder: R, receiver: Receiver<Vec<Sample>>) -> Result<R, String> {
+    for sample in receiver.into_iter().flatten() {
         match sample {
             Sample::Imu(s) => recorder.imu(&s)?,
             Sample::Groundtruth(state, reference) => {
@@ -411,7 +428,9 @@ impl<R: Recorder + Send + 'static> Recorder for BackgroundRecorder<R> {
     }
 
     fn stereo(&mut self, images: &StereoImages) -> Result<(), String> {
-        self.send(Sample::Stereo(Box::new(images.clone())))
+        // Images go at once, so their encoding overlaps the next render.
+        self.batch.push(Sample::Stereo(Box::new(images.clone())));
+        self.flush()
     }
 }
 

@@ -633,9 +633,14 @@ impl TableWriter {
                 Separator::Comma => ",",
                 Separator::Whitespace => " ",
             };
+            let mut digits = ryu::Buffer::new();
             for cell in cells {
                 match cell {
-                    Cell::Number(value) => write!(out, "{separator}{value:?}")?,
+                    // Shortest round-trip form (ryu: what `{:?}` prints, a
+                    // few times faster); `check_cell` has refused non-finite values.
+                    Cell::Number(value) => {
+                        write!(out, "{separator}{}", digits.format_finite(*value))?
+                    }
                     Cell::Integer(value) => write!(out, "{separator}{value}")?,
                     Cell::Text(text) | Cell::OptionalText(text) => {
                         write!(out, "{separator}{text}")?

@@ -86,7 +86,7 @@ impl Default for CameraSpec {
             vignetting: 0.25,
             motion_blur: true,
             max_blur_subframes: 16,
-            blur_step_px: 0.75,
+            blur_step_px: 1.0,
         }
     }
 }

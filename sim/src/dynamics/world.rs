@@ -55,8 +55,11 @@ pub struct StepKinematics {
 /// The physics world of one flight.
 pub struct QuadrotorWorld {
     world: PhysicsWorld,
-    /// Pose one step before the current one.
-    previous_pose: SE3,
+    /// Position one step before the current one, world frame, m.
+    previous_position: Vector3<f64>,
+    /// Rotation increment `log(R_previous^T R_current)` of the last step,
+    /// body frame, rad (kept so each step takes one logarithm, not two).
+    turn_in: Vector3<f64>,
     body: RigidBodyHandle,
     motors: Motors,
     params: VehicleParams,
@@ -109,13 +112,10 @@ impl QuadrotorWorld {
                 .friction(0.8),
             Some(body),
         );
-        let previous_pose = SE3::from_parts(
-            (translation - initial.velocity_world * dt_s).into(),
-            rotation * so3::exp(&(-initial.angular_velocity_body * dt_s)),
-        );
         Self {
             world,
-            previous_pose,
+            previous_position: translation - initial.velocity_world * dt_s,
+            turn_in: initial.angular_velocity_body * dt_s,
             body,
             motors: Motors {
                 speeds_rad_s: rotor_speeds_rad_s,
@@ -173,20 +173,17 @@ impl QuadrotorWorld {
         rb.add_torque(to_rapier(&(rotation * torque_body)), true);
         self.world.step();
 
-        let (previous, current, next) = (
-            self.previous_pose,
-            before.world_from_body,
-            self.state().world_from_body,
-        );
-        self.previous_pose = current;
+        let (current, next) = (before.world_from_body, self.state().world_from_body);
         let dt = self.dt_s;
         let (p_prev, p, p_next) = (
-            previous.translation.vector,
+            self.previous_position,
             current.translation.vector,
             next.translation.vector,
         );
-        let turn_in = so3::log(&(previous.rotation.inverse() * current.rotation));
+        let turn_in = self.turn_in;
         let turn_out = so3::log(&(current.rotation.inverse() * next.rotation));
+        self.previous_position = p;
+        self.turn_in = turn_out;
         StepKinematics {
             world_from_body: current,
             velocity_world: (p_next - p_prev) / (2.0 * dt),
