@@ -5,7 +5,9 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 
+use muse_estimator::vio::odometry::{Vio, VioParams};
 use muse_scenarios::generate::generate;
+use muse_scenarios::runner::vio_calibration;
 use muse_scenarios::scenario::Scenario;
 use muse_sim::dynamics::arena::{Arena, ArenaSpec};
 use muse_sim::flight::{Recording, fly};
@@ -87,5 +89,56 @@ pub fn bench_render(pairs: usize) -> Result<()> {
             report.pairs_per_s, report.mean_ms, report.max_ms, report.adapter
         );
     }
+    Ok(())
+}
+
+/// Times the VIO alone on one core (front end and filter, in one rayon
+/// thread) over the IMU samples and stereo pairs of `scenario`, flown and
+/// rendered into memory first; prints frames per second.
+pub fn bench_vio(scenario: &Scenario, repeats: usize) -> Result<()> {
+    if !scenario.camera.enabled {
+        anyhow::bail!("scenario {} has no camera to run the VIO on", scenario.name);
+    }
+    let repeats = repeats.max(1);
+    let (spec, motion) = scenario.build()?;
+    let mut recording = Recording::default();
+    fly(&spec, &motion, &mut recording, &mut |_| {})?;
+    let calibration = vio_calibration(&spec)?;
+    let one_thread = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .context("a one-thread pool for the benchmark")?;
+    let mut wall_s = Vec::new();
+    let mut estimates = 0;
+    for _ in 0..repeats {
+        let mut vio = Vio::new(calibration.clone(), VioParams::default())?;
+        let started = Instant::now();
+        estimates = one_thread.install(|| -> Result<usize> {
+            let mut produced = 0;
+            let mut samples = recording.imu.iter().peekable();
+            for frame in &recording.frames {
+                while let Some(sample) = samples.next_if(|s| s.timestamp_ns <= frame.timestamp_ns) {
+                    vio.push_imu(*sample)?;
+                }
+                if let Some(sample) = samples.next() {
+                    vio.push_imu(*sample)?;
+                }
+                produced += vio.push_frame(frame.timestamp_ns, &frame.left, &frame.right)?.len();
+            }
+            Ok(produced)
+        })?;
+        wall_s.push(started.elapsed().as_secs_f64());
+    }
+    let wall = median(wall_s);
+    let frames = recording.frames.len();
+    println!(
+        "vio {} ({frames} stereo pairs {}x{} at {} Hz, {estimates} poses, one thread, median of {repeats}): {wall:.3} s wall, {:.0} frames/s, {:.2} ms per frame",
+        scenario.name,
+        scenario.camera.resolution[0],
+        scenario.camera.resolution[1],
+        scenario.camera.rate_hz,
+        frames as f64 / wall,
+        1e3 * wall / frames as f64
+    );
     Ok(())
 }

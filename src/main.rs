@@ -1,6 +1,7 @@
 //! `muse`: the command line of the MUSE harness.
 
 mod bench;
+mod odometry;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -32,6 +33,12 @@ enum Command {
     /// Render one stereo frame of a scenario, both eyes side by side, as a
     /// PNG for a person to look at.
     Render(RenderArgs),
+    /// Run the toy stereo VIO over an EuRoC ASL folder: a TUM trajectory
+    /// and, with --cov, each pose's covariance.
+    Vio(odometry::VioArgs),
+    /// Judge an estimated trajectory against a reference: ATE, RPE and,
+    /// with covariances, NEES.
+    Evaluate(odometry::EvaluateArgs),
     /// Measure speed (figures for the README).
     Bench {
         #[command(subcommand)]
@@ -119,6 +126,15 @@ enum BenchTarget {
         #[arg(long, default_value_t = 200)]
         frames: usize,
     },
+    /// Frame rate of the VIO (front end and filter) on one core, on stereo
+    /// pairs rendered beforehand.
+    Vio {
+        #[command(flatten)]
+        scenario: ScenarioArgs,
+        /// Runs; the median is reported.
+        #[arg(long, default_value_t = 3)]
+        repeats: usize,
+    },
 }
 
 /// Reads a scenario given as a file path or a built-in name.
@@ -203,11 +219,16 @@ fn main() -> ExitCode {
     let result = match &cli.command {
         Command::Generate(args) => run_generate(args),
         Command::Render(args) => run_render(args),
+        Command::Vio(args) => odometry::run_vio_command(args),
+        Command::Evaluate(args) => odometry::run_evaluate_command(args),
         Command::Bench { target } => match target {
             BenchTarget::Generate { scenario, repeats } => scenario
                 .load()
                 .and_then(|s| bench::bench_generate(&s, *repeats)),
             BenchTarget::Render { frames } => bench::bench_render(*frames),
+            BenchTarget::Vio { scenario, repeats } => scenario
+                .load()
+                .and_then(|s| bench::bench_vio(&s, *repeats)),
         },
     };
     match result {

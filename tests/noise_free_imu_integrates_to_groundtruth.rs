@@ -19,6 +19,8 @@ fn assert_integrates_to_groundtruth(name: &str) {
         accel_noise_density: 0.0,
         accel_random_walk: 0.0,
     };
+    scenario.imu.gyro_bias_turn_on_sigma_rad_s = 0.0;
+    scenario.imu.accel_bias_turn_on_sigma_m_s2 = 0.0;
     let recording = common::fly_in_memory(&scenario);
     let truth = &recording.groundtruth;
     assert!(truth.len() > 1000);

@@ -17,3 +17,4 @@ pub mod formats;
 pub mod inertial;
 pub mod lie;
 pub mod metrics;
+pub mod vio;

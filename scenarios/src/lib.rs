@@ -5,7 +5,9 @@
 //! - [`scenario`]: the scenario schema, loading, built-in scenarios.
 //! - [`generate`]: fly a scenario into an EuRoC ASL dataset.
 //! - [`render`]: one stereo frame of a scenario, for viewing.
+//! - [`runner`]: fly a scenario straight into the VIO, in memory.
 
 pub mod generate;
 pub mod render;
+pub mod runner;
 pub mod scenario;

@@ -123,6 +123,9 @@ pub enum FlightError {
     /// The duration is not a positive number.
     #[error("duration_s = {0} must be a finite number > 0")]
     Duration(f64),
+    /// A standard deviation is negative or not finite.
+    #[error("{field} = {value} must be a finite number >= 0")]
+    Sigma { field: &'static str, value: f64 },
     /// The reference passes too close to a wall or an obstacle.
     #[error(
         "the reference trajectory passes {clearance_m:.3} m from the arena's walls or obstacles at t = {time_s:.2} s at {position:?}; the vehicle needs {needed_m:.3} m"
@@ -236,6 +239,14 @@ pub fn fly_for(
     spec.vehicle.validate(GRAVITY_M_S2)?;
     if !(spec.duration_s.is_finite() && spec.duration_s > 0.0) {
         return Err(FlightError::Duration(spec.duration_s));
+    }
+    for (field, value) in [
+        ("imu.gyro_bias_turn_on_sigma_rad_s", spec.imu.gyro_bias_turn_on_sigma_rad_s),
+        ("imu.accel_bias_turn_on_sigma_m_s2", spec.imu.accel_bias_turn_on_sigma_m_s2),
+    ] {
+        if !(value.is_finite() && value >= 0.0) {
+            return Err(FlightError::Sigma { field, value });
+        }
     }
     let physics_hz = spec.rates.physics_hz;
     let imu_every = steps_per_sample("imu.rate_hz", spec.imu.rate_hz, physics_hz)?;

@@ -38,10 +38,20 @@ pub struct ImuSpec {
     pub gyro_bias_initial_rad_s: [f64; 3],
     /// Accelerometer bias at the start of the recording, m/s^2 (IMU frame).
     pub accel_bias_initial_m_s2: [f64; 3],
+    /// Standard deviation of the gyroscope's turn-on bias, rad/s: each
+    /// flight adds a bias drawn from `N(0, sigma^2)` per axis (from the
+    /// seed) to `gyro_bias_initial_rad_s`, as a real IMU starts each run
+    /// with a different bias. 0 gives exactly the configured bias.
+    pub gyro_bias_turn_on_sigma_rad_s: f64,
+    /// Standard deviation of the accelerometer's turn-on bias, m/s^2, as
+    /// `gyro_bias_turn_on_sigma_rad_s`.
+    pub accel_bias_turn_on_sigma_m_s2: f64,
 }
 
 impl Default for ImuSpec {
-    /// The EuRoC ADIS16448 at 200 Hz, mounted at the body origin.
+    /// The EuRoC ADIS16448 at 200 Hz, mounted at the body origin, with
+    /// turn-on biases of 0.005 rad/s and 0.05 m/s^2 (one sigma: a
+    /// calibrated MEMS IMU; EuRoC's own biases reach several times that).
     fn default() -> Self {
         Self {
             noise: ImuNoise::default(),
@@ -50,6 +60,8 @@ impl Default for ImuSpec {
             imu_from_body_rotation_rpy_deg: [0.0; 3],
             gyro_bias_initial_rad_s: [0.0; 3],
             accel_bias_initial_m_s2: [0.0; 3],
+            gyro_bias_turn_on_sigma_rad_s: 0.005,
+            accel_bias_turn_on_sigma_m_s2: 0.05,
         }
     }
 }
@@ -93,7 +105,7 @@ impl ImuModel {
         let imu_from_body = spec.imu_from_body();
         let mut rng = ChaCha12Rng::seed_from_u64(seed);
         rng.set_stream(IMU_RNG_STREAM);
-        Self {
+        let mut model = Self {
             noise: spec.noise,
             dt_s: 1.0 / spec.rate_hz,
             imu_in_body: imu_from_body.inverse().translation.vector,
@@ -103,7 +115,12 @@ impl ImuModel {
                 accel: Vector3::from(spec.accel_bias_initial_m_s2),
             },
             rng,
-        }
+        };
+        let gyro_turn_on = spec.gyro_bias_turn_on_sigma_rad_s * model.standard_normal3();
+        let accel_turn_on = spec.accel_bias_turn_on_sigma_m_s2 * model.standard_normal3();
+        model.biases.gyro += gyro_turn_on;
+        model.biases.accel += accel_turn_on;
+        model
     }
 
     /// The biases the next sample will carry.
@@ -227,6 +244,7 @@ mod tests {
     fn samples_carry_the_initial_bias_and_are_reproducible() {
         let spec = ImuSpec {
             gyro_bias_initial_rad_s: [0.01, -0.02, 0.03],
+            gyro_bias_turn_on_sigma_rad_s: 0.0,
             ..ImuSpec::default()
         };
         let mut a = ImuModel::new(&spec, 42);
@@ -237,5 +255,22 @@ mod tests {
         assert_eq!(biases.gyro, Vector3::new(0.01, -0.02, 0.03));
         let mut c = ImuModel::new(&spec, 43);
         assert_ne!(c.sample(&at_rest(), 0).0, sa);
+    }
+
+    #[test]
+    fn turn_on_biases_are_drawn_per_seed_with_their_sigma() {
+        let spec = ImuSpec::default();
+        let draws: Vec<ImuBiases> = (0..2000).map(|seed| ImuModel::new(&spec, seed).biases()).collect();
+        assert_eq!(ImuModel::new(&spec, 7).biases(), ImuModel::new(&spec, 7).biases());
+        for axis in 0..3 {
+            let rms = |values: Vec<f64>| {
+                (values.iter().map(|v| v * v).sum::<f64>() / values.len() as f64).sqrt()
+            };
+            let gyro = rms(draws.iter().map(|b| b.gyro[axis]).collect());
+            let accel = rms(draws.iter().map(|b| b.accel[axis]).collect());
+            // 2000 draws: the RMS is within 5 % of sigma at about 3 sigma.
+            assert!((gyro / spec.gyro_bias_turn_on_sigma_rad_s - 1.0).abs() < 0.05, "{gyro}");
+            assert!((accel / spec.accel_bias_turn_on_sigma_m_s2 - 1.0).abs() < 0.05, "{accel}");
+        }
     }
 }

@@ -7,6 +7,10 @@
 //! - [`yaml`]: EuRoC `sensor.yaml` files and Kalibr's `imu.yaml`.
 //! - [`image`]: 8-bit grayscale PNG images, as EuRoC stores its cameras'.
 //! - [`faults`]: the `faults.csv` fault timeline beside a simulated dataset.
+//! - [`covariance`]: per-pose 6x6 covariance files (`muse vio --cov`).
+//! - [`trajectory_file`]: any trajectory file (TUM, EuRoC ground truth,
+//!   EuRoC-style pose CSV), told apart by its content as evo's `tum` and
+//!   `euroc` modes read them.
 //!
 //! Readers accept the files the real datasets ship (comment headers, spaces
 //! after commas, CRLF line endings, blank trailing lines) and refuse anything
@@ -16,10 +20,12 @@
 //! gives bit-identical values, and refuse to write what the readers would
 //! refuse to read.
 
+pub mod covariance;
 pub mod euroc;
 pub mod faults;
 pub mod image;
 mod text_table;
+pub mod trajectory_file;
 pub mod tum;
 pub mod yaml;
 
