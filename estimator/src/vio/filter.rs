@@ -168,6 +168,21 @@ impl Filter {
         self.nav = propagate(&self.nav, &a, &b);
     }
 
+    /// Grows the covariance for motion the IMU did not measure over `dt`
+    /// seconds (a dropout bridged by interpolated samples): an unknown
+    /// acceleration of `accel_sigma` (m/s^2) and angular rate of
+    /// `rate_sigma` (rad/s), constant across the interval.
+    pub fn add_unmeasured_motion(&mut self, dt: f64, accel_sigma: f64, rate_sigma: f64) {
+        let (sv, sp, st) = (accel_sigma * dt, 0.5 * accel_sigma * dt * dt, rate_sigma * dt);
+        for i in 0..3 {
+            self.covariance[(P + i, P + i)] += sp * sp;
+            self.covariance[(P + i, V + i)] += sp * sv;
+            self.covariance[(V + i, P + i)] += sp * sv;
+            self.covariance[(V + i, V + i)] += sv * sv;
+            self.covariance[(THETA + i, THETA + i)] += st * st;
+        }
+    }
+
     /// Makes the current IMU pose the clone (after a camera frame), with
     /// the clone's error rows and columns copied from the current pose's.
     pub fn clone_current_pose(&mut self) {

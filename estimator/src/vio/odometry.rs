@@ -77,6 +77,16 @@ pub struct VioParams {
     /// ... or fewer than this fraction of the keyframe's landmarks are
     /// still tracked.
     pub keyframe_min_tracked_ratio: f64,
+    /// Measured IMU samples further apart than this are a dropout, s: the
+    /// motion across the gap is bridged by interpolating (or holding) the
+    /// samples on either side, and its covariance grows by the
+    /// unmeasured-motion sigmas below.
+    pub imu_gap_s: f64,
+    /// Acceleration the bridged samples may miss during a gap, m/s^2
+    /// (one sigma; a quadrotor's manoeuvres).
+    pub gap_accel_sigma_m_s2: f64,
+    /// Angular rate the bridged samples may miss during a gap, rad/s.
+    pub gap_rate_sigma_rad_s: f64,
 }
 
 impl Default for VioParams {
@@ -96,6 +106,9 @@ impl Default for VioParams {
             keyframe_rotation_deg: 3.0,
             keyframe_max_frames: 5,
             keyframe_min_tracked_ratio: 0.6,
+            imu_gap_s: 0.02,
+            gap_accel_sigma_m_s2: 2.0,
+            gap_rate_sigma_rad_s: 0.5,
         }
     }
 }
@@ -172,6 +185,8 @@ enum Phase {
         time_ns: i64,
         /// The raw IMU sample (interpolated if need be) at `time_ns`.
         sample: ImuSample,
+        /// Time of the last measured (not bridged) sample, ns.
+        measured_ns: i64,
         /// The last keyframe's features.
         keyframe: FrameFeatures,
         /// Frames since the last keyframe.
@@ -204,6 +219,9 @@ impl Vio {
             ("gate_chi2", params.gate_chi2),
             ("init_window_s", params.init_window_s),
             ("ransac_threshold_px", params.ransac_threshold_px),
+            ("imu_gap_s", params.imu_gap_s),
+            ("gap_accel_sigma_m_s2", params.gap_accel_sigma_m_s2),
+            ("gap_rate_sigma_rad_s", params.gap_rate_sigma_rad_s),
         ] {
             if !(value.is_finite() && value > 0.0) {
                 return Err(VioError::Param {
@@ -293,8 +311,19 @@ impl Vio {
     /// samples, interpolating the sample at the frame's time (or holding the
     /// last one across a gap).
     fn advance_to(&mut self, timestamp_ns: i64) {
-        let Phase::Running { filter, time_ns, sample, .. } = &mut self.phase else {
+        let Phase::Running { filter, time_ns, sample, measured_ns, .. } = &mut self.phase else {
             return;
+        };
+        let params = &self.params;
+        let gap_ns = (params.imu_gap_s * 1e9) as i64;
+        // Propagates one segment; bridged when the measured samples around
+        // it are further apart than a gap.
+        let step = |filter: &mut Filter, from: &ImuSample, to: &ImuSample, bridged: bool| {
+            filter.propagate(from, to);
+            if bridged {
+                let dt = (to.timestamp_ns - from.timestamp_ns) as f64 * 1e-9;
+                filter.add_unmeasured_motion(dt, params.gap_accel_sigma_m_s2, params.gap_rate_sigma_rad_s);
+            }
         };
         while let Some(next) = self.queue.front().copied() {
             if next.timestamp_ns > timestamp_ns {
@@ -302,20 +331,24 @@ impl Vio {
             }
             self.queue.pop_front();
             if next.timestamp_ns > *time_ns {
-                filter.propagate(sample, &next);
+                step(filter, sample, &next, next.timestamp_ns - *measured_ns > gap_ns);
                 *sample = next;
                 *time_ns = next.timestamp_ns;
+                *measured_ns = next.timestamp_ns;
             }
         }
         if *time_ns < timestamp_ns {
-            let at_frame = match self.queue.front() {
-                Some(next) => interpolate(sample, next, timestamp_ns),
-                None => ImuSample {
-                    timestamp_ns,
-                    ..*sample
-                },
+            let (at_frame, bridged) = match self.queue.front() {
+                Some(next) => (interpolate(sample, next, timestamp_ns), next.timestamp_ns - *measured_ns > gap_ns),
+                None => (
+                    ImuSample {
+                        timestamp_ns,
+                        ..*sample
+                    },
+                    timestamp_ns - *measured_ns > gap_ns,
+                ),
             };
-            filter.propagate(sample, &at_frame);
+            step(filter, sample, &at_frame, bridged);
             *sample = at_frame;
             *time_ns = timestamp_ns;
         }
@@ -439,6 +472,7 @@ impl Vio {
             previous_rotation: filter.nav.world_from_imu.rotation,
             filter: Box::new(filter),
             time_ns: first_ns,
+            measured_ns: first_ns,
             sample: start_sample,
             keyframe: first.features,
             frames_since_keyframe: 0,

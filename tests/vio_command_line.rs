@@ -1,0 +1,145 @@
+//! `muse vio` and `muse evaluate` as a user runs them: on a generated
+//! dataset rewritten the way the real EuRoC files are laid out (CRLF line
+//! endings, a space after each comma), and with errors that name the file.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use muse_estimator::formats::covariance::read_covariance_csv;
+use muse_estimator::formats::tum::read_tum;
+
+fn muse(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_muse"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn text(output: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&output.stdout),
+        String::from_utf8_lossy(&output.stderr)
+    )
+}
+
+/// Rewrites every `data.csv` under `root` with CRLF line endings and a space
+/// after each comma, as some EuRoC downloads have them.
+fn rewrite_like_euroc(root: &Path) {
+    for sensor in ["imu0", "cam0", "cam1", "state_groundtruth_estimate0"] {
+        let path = root.join("mav0").join(sensor).join("data.csv");
+        let text = std::fs::read_to_string(&path).unwrap();
+        let rewritten: String = text
+            .lines()
+            .map(|line| format!("{}\r\n", line.replace(',', ", ").replace(",  ", ", ")))
+            .collect();
+        std::fs::write(&path, rewritten).unwrap();
+    }
+}
+
+#[test]
+fn vio_runs_on_a_euroc_style_folder_and_evaluate_reports_ate_and_nees() {
+    let dir = tempfile::tempdir().unwrap();
+    let dataset = dir.path().join("circle");
+    let output = muse(&[
+        "generate",
+        "--scenario",
+        "circle",
+        "--duration",
+        "8",
+        "--out",
+        dataset.to_str().unwrap(),
+    ]);
+    assert!(output.status.success(), "{}", text(&output));
+    rewrite_like_euroc(&dataset);
+    let estimate = dir.path().join("estimate.tum");
+    let covariance = dir.path().join("estimate_cov.csv");
+    let output = muse(&[
+        "vio",
+        "--dataset",
+        dataset.to_str().unwrap(),
+        "--out",
+        estimate.to_str().unwrap(),
+        "--cov",
+        covariance.to_str().unwrap(),
+    ]);
+    assert!(output.status.success(), "{}", text(&output));
+    let poses = read_tum(&estimate).unwrap();
+    let covariances = read_covariance_csv(&covariance).unwrap();
+    // 8 s at 20 Hz: every frame gives a pose once the first second has
+    // initialised the VIO (the window's frames included).
+    assert_eq!(poses.len(), 160, "{}", text(&output));
+    assert_eq!(covariances.len(), poses.len());
+    assert!(poses.iter().zip(&covariances).all(|(p, c)| p.timestamp_ns == c.timestamp_ns));
+
+    let groundtruth = dataset.join("mav0/state_groundtruth_estimate0/data.csv");
+    let output = muse(&[
+        "evaluate",
+        "--gt",
+        groundtruth.to_str().unwrap(),
+        "--est",
+        estimate.to_str().unwrap(),
+        "--cov",
+        covariance.to_str().unwrap(),
+    ]);
+    let report = text(&output);
+    assert!(output.status.success(), "{report}");
+    println!("{report}");
+    let ate_line = report.lines().find(|l| l.starts_with("ATE (SE3 aligned)")).expect(&report);
+    let ate_m: f64 = ate_line
+        .split_whitespace()
+        .nth(4)
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("no ATE in {ate_line}"));
+    assert!(ate_m < 0.05, "{report}");
+    assert!(report.contains("NEES (6 DoF"), "{report}");
+    assert!(report.contains("RPE over   1.0 m"), "{report}");
+}
+
+#[test]
+fn vio_names_the_missing_file_and_keeps_an_existing_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let dataset = dir.path().join("hover");
+    let output = muse(&[
+        "generate",
+        "--scenario",
+        "hover",
+        "--duration",
+        "2",
+        "--out",
+        dataset.to_str().unwrap(),
+    ]);
+    assert!(output.status.success(), "{}", text(&output));
+    std::fs::remove_file(dataset.join("mav0/cam1/sensor.yaml")).unwrap();
+    let estimate = dir.path().join("estimate.tum");
+    std::fs::write(&estimate, "# an earlier result\n").unwrap();
+    let output = muse(&[
+        "vio",
+        "--dataset",
+        dataset.to_str().unwrap(),
+        "--out",
+        estimate.to_str().unwrap(),
+    ]);
+    assert!(!output.status.success());
+    assert!(text(&output).contains("cam1/sensor.yaml"), "{}", text(&output));
+    assert_eq!(std::fs::read_to_string(&estimate).unwrap(), "# an earlier result\n");
+}
+
+#[test]
+fn evaluate_names_the_bad_line_of_a_trajectory() {
+    let dir = tempfile::tempdir().unwrap();
+    let reference = dir.path().join("gt.tum");
+    let estimate = dir.path().join("est.tum");
+    std::fs::write(&reference, "0.0 0 0 0 0 0 0 1\n0.1 1 0 0 0 0 0 1\n").unwrap();
+    std::fs::write(&estimate, "0.0 0 0 0 0 0 0 1\n0.1 1 zero 0 0 0 0 1\n").unwrap();
+    let output = muse(&[
+        "evaluate",
+        "--gt",
+        reference.to_str().unwrap(),
+        "--est",
+        estimate.to_str().unwrap(),
+    ]);
+    assert!(!output.status.success());
+    let message = text(&output);
+    assert!(message.contains("est.tum:2:7"), "{message}");
+}
