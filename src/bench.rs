@@ -123,7 +123,9 @@ pub fn bench_vio(scenario: &Scenario, repeats: usize) -> Result<()> {
                 if let Some(sample) = samples.next() {
                     vio.push_imu(*sample)?;
                 }
-                produced += vio.push_frame(frame.timestamp_ns, &frame.left, &frame.right)?.len();
+                produced += vio
+                    .push_frame(frame.timestamp_ns, &frame.left, &frame.right)?
+                    .len();
             }
             Ok(produced)
         })?;

@@ -226,9 +226,9 @@ fn main() -> ExitCode {
                 .load()
                 .and_then(|s| bench::bench_generate(&s, *repeats)),
             BenchTarget::Render { frames } => bench::bench_render(*frames),
-            BenchTarget::Vio { scenario, repeats } => scenario
-                .load()
-                .and_then(|s| bench::bench_vio(&s, *repeats)),
+            BenchTarget::Vio { scenario, repeats } => {
+                scenario.load().and_then(|s| bench::bench_vio(&s, *repeats))
+            }
         },
     };
     match result {

@@ -63,7 +63,8 @@ fn load_params(path: Option<&Path>) -> Result<VioParams> {
     let Some(path) = path else {
         return Ok(VioParams::default());
     };
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     toml::from_str(&text).with_context(|| format!("{}: invalid VIO settings", path.display()))
 }
 
@@ -98,8 +99,10 @@ pub fn run_vio_command(args: &VioArgs) -> Result<()> {
             .progress_chars("=> "),
     );
     let started = Instant::now();
-    let estimates = run_vio(&input, &params, &mut |done, _| bar.set_position(done as u64))
-        .with_context(|| format!("running the VIO on {}", args.dataset.display()))?;
+    let estimates = run_vio(&input, &params, &mut |done, _| {
+        bar.set_position(done as u64)
+    })
+    .with_context(|| format!("running the VIO on {}", args.dataset.display()))?;
     let wall_s = started.elapsed().as_secs_f64();
     bar.finish_and_clear();
     if estimates.is_empty() {
@@ -166,7 +169,13 @@ pub fn run_evaluate_command(args: &EvaluateArgs) -> Result<()> {
         ..EvaluationOptions::default()
     };
     let evaluation = evaluate(&reference, &estimate, covariances.as_deref(), &options)
-        .with_context(|| format!("evaluating {} against {}", args.est.display(), args.gt.display()))?;
+        .with_context(|| {
+            format!(
+                "evaluating {} against {}",
+                args.est.display(),
+                args.gt.display()
+            )
+        })?;
     print_evaluation(&evaluation);
     Ok(())
 }

@@ -70,7 +70,12 @@ fn vio_runs_on_a_euroc_style_folder_and_evaluate_reports_ate_and_nees() {
     // initialised the VIO (the window's frames included).
     assert_eq!(poses.len(), 160, "{}", text(&output));
     assert_eq!(covariances.len(), poses.len());
-    assert!(poses.iter().zip(&covariances).all(|(p, c)| p.timestamp_ns == c.timestamp_ns));
+    assert!(
+        poses
+            .iter()
+            .zip(&covariances)
+            .all(|(p, c)| p.timestamp_ns == c.timestamp_ns)
+    );
 
     let groundtruth = dataset.join("mav0/state_groundtruth_estimate0/data.csv");
     let output = muse(&[
@@ -85,7 +90,10 @@ fn vio_runs_on_a_euroc_style_folder_and_evaluate_reports_ate_and_nees() {
     let report = text(&output);
     assert!(output.status.success(), "{report}");
     println!("{report}");
-    let ate_line = report.lines().find(|l| l.starts_with("ATE (SE3 aligned)")).expect(&report);
+    let ate_line = report
+        .lines()
+        .find(|l| l.starts_with("ATE (SE3 aligned)"))
+        .expect(&report);
     let ate_m: f64 = ate_line
         .split_whitespace()
         .nth(4)
@@ -121,8 +129,15 @@ fn vio_names_the_missing_file_and_keeps_an_existing_output() {
         estimate.to_str().unwrap(),
     ]);
     assert!(!output.status.success());
-    assert!(text(&output).contains("cam1/sensor.yaml"), "{}", text(&output));
-    assert_eq!(std::fs::read_to_string(&estimate).unwrap(), "# an earlier result\n");
+    assert!(
+        text(&output).contains("cam1/sensor.yaml"),
+        "{}",
+        text(&output)
+    );
+    assert_eq!(
+        std::fs::read_to_string(&estimate).unwrap(),
+        "# an earlier result\n"
+    );
 }
 
 #[test]

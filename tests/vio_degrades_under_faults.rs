@@ -75,10 +75,12 @@ fn window_effect(run: &VioRun) -> WindowEffect {
             reference[best]
         })
         .collect();
-    let anchored = reference_at_estimate_origin(&nearest, &estimate).unwrap_or_else(|e| panic!("{e}"));
+    let anchored =
+        reference_at_estimate_origin(&nearest, &estimate).unwrap_or_else(|e| panic!("{e}"));
     let index_at = |t_s: f64| estimate.partition_point(|e| (e.timestamp_ns as f64) < t_s * 1e9);
     let (a, b) = (index_at(WINDOW_S.0), index_at(WINDOW_S.1 + 1.0));
-    let motion = |poses: &[PoseStamped]| poses[a].world_from_body.inverse() * poses[b].world_from_body;
+    let motion =
+        |poses: &[PoseStamped]| poses[a].world_from_body.inverse() * poses[b].world_from_body;
     let drift = motion(&nearest).inverse() * motion(&estimate);
     let sigma = |i: usize| covariances[i].fixed_view::<3, 3>(0, 0).trace().sqrt();
     let nees_values: Vec<f64> = (a..=b)

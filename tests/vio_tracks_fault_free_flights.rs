@@ -15,7 +15,11 @@ fn assert_tracks(name: &str) {
     let mut scenario = common::scenario_with_cameras(name);
     scenario.duration_s = DURATION_S;
     let run = run_vio(&scenario, &VioParams::default()).unwrap_or_else(|e| panic!("{e}"));
-    let covariances: Vec<_> = run.estimates.iter().map(|e| (e.timestamp_ns, e.covariance)).collect();
+    let covariances: Vec<_> = run
+        .estimates
+        .iter()
+        .map(|e| (e.timestamp_ns, e.covariance))
+        .collect();
     let evaluation = evaluate(
         &run.groundtruth_poses(),
         &run.estimated_poses(),
@@ -39,7 +43,11 @@ fn assert_tracks(name: &str) {
         print!("{:.1} ", chunk.iter().sum::<f64>() / chunk.len() as f64);
     }
     println!();
-    assert!(evaluation.duration_s > 55.0, "{name}: {:.1} s evaluated", evaluation.duration_s);
+    assert!(
+        evaluation.duration_s > 55.0,
+        "{name}: {:.1} s evaluated",
+        evaluation.duration_s
+    );
     assert!(
         evaluation.ate_se3.rmse < 0.01 * evaluation.distance_m,
         "{name}: ATE {:.3} m over {:.1} m",

@@ -71,7 +71,12 @@ impl VioRun {
 pub fn vio_calibration(spec: &FlightSpec) -> Result<VioCalibration, FaultError> {
     let written = camera_calibrations(spec)?;
     let camera = CameraModel::from_calibration(&written.calibration);
-    let rig = StereoRig::from_body_poses(camera, &written.body_from_cam[0], camera, &written.body_from_cam[1]);
+    let rig = StereoRig::from_body_poses(
+        camera,
+        &written.body_from_cam[0],
+        camera,
+        &written.body_from_cam[1],
+    );
     let body_from_imu = spec.imu.imu_from_body().inverse();
     Ok(VioCalibration {
         rig,
@@ -93,7 +98,11 @@ impl Recorder for VioFeeder {
         self.vio.push_imu(*sample).map_err(|e| e.to_string())
     }
 
-    fn groundtruth(&mut self, state: &GroundTruthState, _reference: Option<&PoseStamped>) -> Result<(), String> {
+    fn groundtruth(
+        &mut self,
+        state: &GroundTruthState,
+        _reference: Option<&PoseStamped>,
+    ) -> Result<(), String> {
         self.groundtruth.push(*state);
         Ok(())
     }

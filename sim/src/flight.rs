@@ -241,8 +241,14 @@ pub fn fly_for(
         return Err(FlightError::Duration(spec.duration_s));
     }
     for (field, value) in [
-        ("imu.gyro_bias_turn_on_sigma_rad_s", spec.imu.gyro_bias_turn_on_sigma_rad_s),
-        ("imu.accel_bias_turn_on_sigma_m_s2", spec.imu.accel_bias_turn_on_sigma_m_s2),
+        (
+            "imu.gyro_bias_turn_on_sigma_rad_s",
+            spec.imu.gyro_bias_turn_on_sigma_rad_s,
+        ),
+        (
+            "imu.accel_bias_turn_on_sigma_m_s2",
+            spec.imu.accel_bias_turn_on_sigma_m_s2,
+        ),
     ] {
         if !(value.is_finite() && value >= 0.0) {
             return Err(FlightError::Sigma { field, value });

@@ -260,8 +260,13 @@ mod tests {
     #[test]
     fn turn_on_biases_are_drawn_per_seed_with_their_sigma() {
         let spec = ImuSpec::default();
-        let draws: Vec<ImuBiases> = (0..2000).map(|seed| ImuModel::new(&spec, seed).biases()).collect();
-        assert_eq!(ImuModel::new(&spec, 7).biases(), ImuModel::new(&spec, 7).biases());
+        let draws: Vec<ImuBiases> = (0..2000)
+            .map(|seed| ImuModel::new(&spec, seed).biases())
+            .collect();
+        assert_eq!(
+            ImuModel::new(&spec, 7).biases(),
+            ImuModel::new(&spec, 7).biases()
+        );
         for axis in 0..3 {
             let rms = |values: Vec<f64>| {
                 (values.iter().map(|v| v * v).sum::<f64>() / values.len() as f64).sqrt()
@@ -269,8 +274,14 @@ mod tests {
             let gyro = rms(draws.iter().map(|b| b.gyro[axis]).collect());
             let accel = rms(draws.iter().map(|b| b.accel[axis]).collect());
             // 2000 draws: the RMS is within 5 % of sigma at about 3 sigma.
-            assert!((gyro / spec.gyro_bias_turn_on_sigma_rad_s - 1.0).abs() < 0.05, "{gyro}");
-            assert!((accel / spec.accel_bias_turn_on_sigma_m_s2 - 1.0).abs() < 0.05, "{accel}");
+            assert!(
+                (gyro / spec.gyro_bias_turn_on_sigma_rad_s - 1.0).abs() < 0.05,
+                "{gyro}"
+            );
+            assert!(
+                (accel / spec.accel_bias_turn_on_sigma_m_s2 - 1.0).abs() < 0.05,
+                "{accel}"
+            );
         }
     }
 }

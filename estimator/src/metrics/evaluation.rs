@@ -128,7 +128,14 @@ pub fn evaluate(
         .map(|&delta_m| {
             let of = |relation| {
                 let delta = RpeDelta::Metres(delta_m);
-                rpe(&matched_reference, &matched_estimate, Alignment::None, delta, relation, true)
+                rpe(
+                    &matched_reference,
+                    &matched_estimate,
+                    Alignment::None,
+                    delta,
+                    relation,
+                    true,
+                )
             };
             Ok(RpeEntry {
                 delta_m,
@@ -187,5 +194,9 @@ fn nees_of(
             skip_s: options.nees_skip_s,
         });
     }
-    Ok(nees_report(&kept_reference, &kept_estimate, &kept_covariance)?)
+    Ok(nees_report(
+        &kept_reference,
+        &kept_estimate,
+        &kept_covariance,
+    )?)
 }

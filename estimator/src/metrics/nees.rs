@@ -330,13 +330,19 @@ pub fn reference_at_estimate_origin(
     else {
         return Err(NeesError::Empty);
     };
-    let (reference_pose, estimate_pose) =
-        (&first_reference.world_from_body, &first_estimate.world_from_body);
+    let (reference_pose, estimate_pose) = (
+        &first_reference.world_from_body,
+        &first_estimate.world_from_body,
+    );
     // The heading difference: the yaw of the body x axis (or of y, when x
     // points nearly straight up) in both worlds.
     let heading = |pose: &SE3| {
         let x = pose.rotation * Vector3::x();
-        let axis = if x.xy().norm() > 0.1 { x } else { pose.rotation * Vector3::y() };
+        let axis = if x.xy().norm() > 0.1 {
+            x
+        } else {
+            pose.rotation * Vector3::y()
+        };
         axis.y.atan2(axis.x)
     };
     let yaw = SO3::from_axis_angle(
@@ -742,8 +748,7 @@ mod tests {
                 .collect()
         };
         let heading_only = moved_by(SO3::from_euler_angles(0.0, 0.0, 1.1));
-        let misaligned =
-            nees_report(&heading_only, &estimate, &covariances).expect("evaluates");
+        let misaligned = nees_report(&heading_only, &estimate, &covariances).expect("evaluates");
         assert!(misaligned.mean > 1e3, "{}", misaligned.mean);
         let moved = reference_in_estimate_world(&heading_only, &estimate).expect("aligns");
         let aligned = nees_report(&moved, &estimate, &covariances).expect("evaluates");
@@ -755,10 +760,11 @@ mod tests {
         let tilted = moved_by(SO3::from_euler_angles(0.05, 0.0, 1.1));
         let moved = reference_in_estimate_world(&tilted, &estimate).expect("aligns");
         let tilted_nees = nees_report(&moved, &estimate, &covariances).expect("evaluates");
-        assert!(tilted_nees.mean > 10.0 * aligned.mean, "{}", tilted_nees.mean);
-        assert_eq!(
-            reference_in_estimate_world(&[], &[]),
-            Err(NeesError::Empty)
+        assert!(
+            tilted_nees.mean > 10.0 * aligned.mean,
+            "{}",
+            tilted_nees.mean
         );
+        assert_eq!(reference_in_estimate_world(&[], &[]), Err(NeesError::Empty));
     }
 }

@@ -303,7 +303,11 @@ impl StereoRig {
     /// one, in the right image's undistorted pixels (the normalised-plane
     /// distance times the right camera's `fx`). Infinite when the line is
     /// undefined (the left point coincides with the epipole direction).
-    pub fn epipolar_distance_px(&self, left_normalised: [f64; 2], right_normalised: [f64; 2]) -> f64 {
+    pub fn epipolar_distance_px(
+        &self,
+        left_normalised: [f64; 2],
+        right_normalised: [f64; 2],
+    ) -> f64 {
         let line = self.essential_matrix() * homogeneous(left_normalised);
         let norm = line.x.hypot(line.y);
         if norm.is_nan() || norm <= 0.0 {
@@ -357,10 +361,18 @@ impl StereoRig {
         let mut observation_covariance = Matrix4::zeros();
         observation_covariance
             .fixed_view_mut::<2, 2>(0, 0)
-            .copy_from(&self.left.normalised_covariance(left_normalised, params.pixel_sigma_px));
+            .copy_from(
+                &self
+                    .left
+                    .normalised_covariance(left_normalised, params.pixel_sigma_px),
+            );
         observation_covariance
             .fixed_view_mut::<2, 2>(2, 2)
-            .copy_from(&self.right.normalised_covariance(right_normalised, params.pixel_sigma_px));
+            .copy_from(
+                &self
+                    .right
+                    .normalised_covariance(right_normalised, params.pixel_sigma_px),
+            );
         let covariance = jacobian * observation_covariance * jacobian.transpose();
         Some(Triangulated {
             point_in_left,
@@ -517,15 +529,15 @@ mod tests {
     /// Pixels on a 5 px grid over the whole image, corners included.
     fn image_grid(camera: &CameraModel) -> Vec<[f64; 2]> {
         let mut pixels = Vec::new();
-        let (w, h) = (f64::from(camera.width) - 1.0, f64::from(camera.height) - 1.0);
+        let (w, h) = (
+            f64::from(camera.width) - 1.0,
+            f64::from(camera.height) - 1.0,
+        );
         let steps_u = (w / 5.0).ceil() as usize;
         let steps_v = (h / 5.0).ceil() as usize;
         for i in 0..=steps_v {
             for j in 0..=steps_u {
-                pixels.push([
-                    (j as f64 * 5.0).min(w),
-                    (i as f64 * 5.0).min(h),
-                ]);
+                pixels.push([(j as f64 * 5.0).min(w), (i as f64 * 5.0).min(h)]);
             }
         }
         pixels
@@ -616,8 +628,16 @@ mod tests {
             Some([camera.cx, camera.cy])
         );
         assert!(camera.project_point(&Vector3::new(0.1, 0.0, 0.0)).is_none());
-        assert!(camera.project_point(&Vector3::new(0.1, 0.0, -1.0)).is_none());
-        assert!(camera.project_point(&Vector3::new(f64::NAN, 0.0, 1.0)).is_none());
+        assert!(
+            camera
+                .project_point(&Vector3::new(0.1, 0.0, -1.0))
+                .is_none()
+        );
+        assert!(
+            camera
+                .project_point(&Vector3::new(f64::NAN, 0.0, 1.0))
+                .is_none()
+        );
     }
 
     #[test]
@@ -628,8 +648,12 @@ mod tests {
         ));
         let body_from_cam0 = SE3::from_parts(Translation3::new(0.08, 0.055, 0.0), rotation);
         let body_from_cam1 = SE3::from_parts(Translation3::new(0.08, -0.055, 0.0), rotation);
-        let rig =
-            StereoRig::from_body_poses(muse_camera(), &body_from_cam0, muse_camera(), &body_from_cam1);
+        let rig = StereoRig::from_body_poses(
+            muse_camera(),
+            &body_from_cam0,
+            muse_camera(),
+            &body_from_cam1,
+        );
         let t = rig.right_from_left.translation.vector;
         assert!((t - Vector3::new(-0.11, 0.0, 0.0)).norm() < 1e-12, "{t}");
         assert!(rig.is_rectified());
@@ -739,16 +763,35 @@ mod tests {
         let params = TriangulationParams::default();
         let rig = rectified_rig();
         let (left, right) = observe(&rig, &Vector3::new(0.0, 0.0, 50.0));
-        assert!(rig.triangulate(left, right, &params).is_none(), "beyond 40 m");
-        assert!(rig.triangulate([0.1, 0.0], [0.1, 0.0], &params).is_none(), "zero disparity");
-        assert!(rig.triangulate([0.1, 0.0], [0.12, 0.0], &params).is_none(), "negative disparity");
+        assert!(
+            rig.triangulate(left, right, &params).is_none(),
+            "beyond 40 m"
+        );
+        assert!(
+            rig.triangulate([0.1, 0.0], [0.1, 0.0], &params).is_none(),
+            "zero disparity"
+        );
+        assert!(
+            rig.triangulate([0.1, 0.0], [0.12, 0.0], &params).is_none(),
+            "negative disparity"
+        );
         // A rig that is not rectified (the right camera sits 2 cm behind),
         // so the midpoint path runs.
         let mut general = rectified_rig();
         general.right_from_left.translation.vector.z = 0.02;
         assert!(!general.is_rectified());
-        assert!(general.triangulate([0.1, 0.05], [0.1, 0.05], &params).is_none(), "parallel rays");
-        assert!(general.triangulate([0.1, 0.0], [0.2, 0.0], &params).is_none(), "behind");
+        assert!(
+            general
+                .triangulate([0.1, 0.05], [0.1, 0.05], &params)
+                .is_none(),
+            "parallel rays"
+        );
+        assert!(
+            general
+                .triangulate([0.1, 0.0], [0.2, 0.0], &params)
+                .is_none(),
+            "behind"
+        );
         let (left, right) = observe(&general, &Vector3::new(0.1, 0.0, 3.0));
         assert!(general.triangulate(left, right, &params).is_some());
     }
@@ -781,7 +824,11 @@ mod tests {
                 right_px[1] + sigma * gaussian(&mut rng),
             ];
             let triangulated = rig
-                .triangulate(rig.left.undistort(noisy_left), rig.right.undistort(noisy_right), &params)
+                .triangulate(
+                    rig.left.undistort(noisy_left),
+                    rig.right.undistort(noisy_right),
+                    &params,
+                )
                 .unwrap();
             samples.push(triangulated.point_in_left);
         }

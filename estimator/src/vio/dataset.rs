@@ -20,7 +20,10 @@ pub enum DatasetError {
     Format(#[from] FormatError),
     /// A `sensor.yaml` is not the kind of sensor its folder should hold.
     #[error("{path}: expected a {expected} sensor")]
-    WrongSensor { path: PathBuf, expected: &'static str },
+    WrongSensor {
+        path: PathBuf,
+        expected: &'static str,
+    },
     /// The cameras share no frame.
     #[error("{0}: cam0 and cam1 have no timestamp in common")]
     NoStereoFrames(PathBuf),
@@ -58,7 +61,10 @@ fn camera(path: PathBuf) -> Result<(SensorYaml, CameraModel), DatasetError> {
             let model = CameraModel::from_calibration(calibration);
             Ok((yaml, model))
         }
-        _ => Err(DatasetError::WrongSensor { path, expected: "camera" }),
+        _ => Err(DatasetError::WrongSensor {
+            path,
+            expected: "camera",
+        }),
     }
 }
 
@@ -75,7 +81,12 @@ pub fn load_euroc(root: &Path) -> Result<VioInput, DatasetError> {
     };
     let (left_yaml, left) = camera(paths.camera_sensor_yaml(EurocCamera::Cam0))?;
     let (right_yaml, right) = camera(paths.camera_sensor_yaml(EurocCamera::Cam1))?;
-    let rig = StereoRig::from_body_poses(left, &left_yaml.body_from_sensor, right, &right_yaml.body_from_sensor);
+    let rig = StereoRig::from_body_poses(
+        left,
+        &left_yaml.body_from_sensor,
+        right,
+        &right_yaml.body_from_sensor,
+    );
     let calibration = VioCalibration {
         rig,
         imu_from_left_camera: imu_yaml.body_from_sensor.inverse() * left_yaml.body_from_sensor,
@@ -102,13 +113,21 @@ pub fn load_euroc(root: &Path) -> Result<VioInput, DatasetError> {
     if frames.is_empty() {
         return Err(DatasetError::NoStereoFrames(root.to_path_buf()));
     }
-    Ok(VioInput { calibration, imu, frames })
+    Ok(VioInput {
+        calibration,
+        imu,
+        frames,
+    })
 }
 
 /// Runs the VIO over the input, frame by frame, feeding each frame the IMU
 /// samples up to the first one after it; `progress(done, total)` after
 /// each frame.
-pub fn run_vio(input: &VioInput, params: &VioParams, progress: &mut dyn FnMut(usize, usize)) -> Result<Vec<VioEstimate>, DatasetError> {
+pub fn run_vio(
+    input: &VioInput,
+    params: &VioParams,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<Vec<VioEstimate>, DatasetError> {
     let mut vio = Vio::new(input.calibration.clone(), params.clone())?;
     let mut estimates = Vec::with_capacity(input.frames.len());
     let mut next_sample = 0;

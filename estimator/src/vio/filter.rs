@@ -138,23 +138,34 @@ impl Filter {
             return;
         }
         let (a, b) = (self.corrected(from), self.corrected(to));
-        let rotation = self.nav.world_from_imu.rotation.to_rotation_matrix().into_inner();
+        let rotation = self
+            .nav
+            .world_from_imu
+            .rotation
+            .to_rotation_matrix()
+            .into_inner();
         let specific_force_world = rotation * (0.5 * (a.accel + b.accel));
         let f_hat = so3::hat(&specific_force_world);
 
         let mut f = Covariance::identity();
         let eye = Matrix3::identity();
         f.fixed_view_mut::<3, 3>(P, V).copy_from(&(eye * dt));
-        f.fixed_view_mut::<3, 3>(P, THETA).copy_from(&(-0.5 * dt * dt * f_hat));
-        f.fixed_view_mut::<3, 3>(P, BA).copy_from(&(-0.5 * dt * dt * rotation));
+        f.fixed_view_mut::<3, 3>(P, THETA)
+            .copy_from(&(-0.5 * dt * dt * f_hat));
+        f.fixed_view_mut::<3, 3>(P, BA)
+            .copy_from(&(-0.5 * dt * dt * rotation));
         f.fixed_view_mut::<3, 3>(V, THETA).copy_from(&(-dt * f_hat));
         f.fixed_view_mut::<3, 3>(V, BA).copy_from(&(-dt * rotation));
-        f.fixed_view_mut::<3, 3>(THETA, BG).copy_from(&(-dt * rotation));
+        f.fixed_view_mut::<3, 3>(THETA, BG)
+            .copy_from(&(-dt * rotation));
 
         let mut q = Covariance::zeros();
         let sa2 = self.noise.accel_noise_density.powi(2);
         let sg2 = self.noise.gyro_noise_density.powi(2);
-        let (wa2, wg2) = (self.noise.accel_random_walk.powi(2), self.noise.gyro_random_walk.powi(2));
+        let (wa2, wg2) = (
+            self.noise.accel_random_walk.powi(2),
+            self.noise.gyro_random_walk.powi(2),
+        );
         for i in 0..3 {
             q[(P + i, P + i)] = sa2 * dt.powi(3) / 3.0;
             q[(P + i, V + i)] = sa2 * dt * dt / 2.0;
@@ -173,7 +184,11 @@ impl Filter {
     /// acceleration of `accel_sigma` (m/s^2) and angular rate of
     /// `rate_sigma` (rad/s), constant across the interval.
     pub fn add_unmeasured_motion(&mut self, dt: f64, accel_sigma: f64, rate_sigma: f64) {
-        let (sv, sp, st) = (accel_sigma * dt, 0.5 * accel_sigma * dt * dt, rate_sigma * dt);
+        let (sv, sp, st) = (
+            accel_sigma * dt,
+            0.5 * accel_sigma * dt * dt,
+            rate_sigma * dt,
+        );
         for i in 0..3 {
             self.covariance[(P + i, P + i)] += sp * sp;
             self.covariance[(P + i, V + i)] += sp * sv;
@@ -201,14 +216,30 @@ impl Filter {
     /// The landmark's predicted normalised coordinates now and the
     /// Jacobians of the residual: with respect to the error state, and with
     /// respect to the landmark's position in the previous camera.
-    fn predict(&self, camera_from_imu: &SE3, landmark: &LandmarkObservation) -> Option<(Vector2<f64>, SMatrix<f64, 2, ERROR_DIM>, Matrix2<f64>)> {
+    fn predict(
+        &self,
+        camera_from_imu: &SE3,
+        landmark: &LandmarkObservation,
+    ) -> Option<(Vector2<f64>, SMatrix<f64, 2, ERROR_DIM>, Matrix2<f64>)> {
         let imu_from_camera = camera_from_imu.inverse();
-        let (r_ci, r_ic) = (camera_from_imu.rotation.to_rotation_matrix().into_inner(), imu_from_camera.rotation.to_rotation_matrix().into_inner());
-        let r_now = self.nav.world_from_imu.rotation.to_rotation_matrix().into_inner();
+        let (r_ci, r_ic) = (
+            camera_from_imu.rotation.to_rotation_matrix().into_inner(),
+            imu_from_camera.rotation.to_rotation_matrix().into_inner(),
+        );
+        let r_now = self
+            .nav
+            .world_from_imu
+            .rotation
+            .to_rotation_matrix()
+            .into_inner();
         let r_prev = self.clone.rotation.to_rotation_matrix().into_inner();
-        let (p_now, p_prev) = (self.nav.world_from_imu.translation.vector, self.clone.translation.vector);
+        let (p_now, p_prev) = (
+            self.nav.world_from_imu.translation.vector,
+            self.clone.translation.vector,
+        );
 
-        let in_previous_imu = imu_from_camera * nalgebra::Point3::from(landmark.point_in_previous_camera);
+        let in_previous_imu =
+            imu_from_camera * nalgebra::Point3::from(landmark.point_in_previous_camera);
         let offset_prev = r_prev * in_previous_imu.coords;
         let in_world = offset_prev + p_prev;
         let in_imu_now = r_now.transpose() * (in_world - p_now);
@@ -218,13 +249,22 @@ impl Filter {
         }
         let z = in_camera.z;
         let projected = Vector2::new(in_camera.x / z, in_camera.y / z);
-        let j_pi = nalgebra::Matrix2x3::new(1.0 / z, 0.0, -in_camera.x / (z * z), 0.0, 1.0 / z, -in_camera.y / (z * z));
+        let j_pi = nalgebra::Matrix2x3::new(
+            1.0 / z,
+            0.0,
+            -in_camera.x / (z * z),
+            0.0,
+            1.0 / z,
+            -in_camera.y / (z * z),
+        );
         let a = r_ci * r_now.transpose();
         let mut h = SMatrix::<f64, 2, ERROR_DIM>::zeros();
         h.fixed_view_mut::<2, 3>(0, P).copy_from(&(j_pi * (-a)));
-        h.fixed_view_mut::<2, 3>(0, THETA).copy_from(&(j_pi * a * so3::hat(&(in_world - p_now))));
+        h.fixed_view_mut::<2, 3>(0, THETA)
+            .copy_from(&(j_pi * a * so3::hat(&(in_world - p_now))));
         h.fixed_view_mut::<2, 3>(0, CLONE_P).copy_from(&(j_pi * a));
-        h.fixed_view_mut::<2, 3>(0, CLONE_THETA).copy_from(&(j_pi * a * (-so3::hat(&offset_prev))));
+        h.fixed_view_mut::<2, 3>(0, CLONE_THETA)
+            .copy_from(&(j_pi * a * (-so3::hat(&offset_prev))));
         let now_from_previous_camera = a * r_prev * r_ic;
         let j_point = j_pi * now_from_previous_camera;
         let point_noise = j_point * landmark.point_covariance * j_point.transpose();
@@ -235,8 +275,15 @@ impl Filter {
     /// seen now in the left camera (normalised coordinates with isotropic
     /// noise `sigma_normalised`). Landmarks failing the chi-square gate at
     /// `gate` (2 DoF) are left out. Returns what was used.
-    pub fn update(&mut self, camera_from_imu: &SE3, landmarks: &[LandmarkObservation], sigma_normalised: f64, gate: f64) -> UpdateReport {
-        let mut rows: Vec<(Vector2<f64>, SMatrix<f64, 2, ERROR_DIM>)> = Vec::with_capacity(landmarks.len());
+    pub fn update(
+        &mut self,
+        camera_from_imu: &SE3,
+        landmarks: &[LandmarkObservation],
+        sigma_normalised: f64,
+        gate: f64,
+    ) -> UpdateReport {
+        let mut rows: Vec<(Vector2<f64>, SMatrix<f64, 2, ERROR_DIM>)> =
+            Vec::with_capacity(landmarks.len());
         let pixel_noise = Matrix2::identity() * sigma_normalised.powi(2);
         for landmark in landmarks {
             let Some((predicted, h, point_noise)) = self.predict(camera_from_imu, landmark) else {
@@ -256,7 +303,10 @@ impl Filter {
                 continue;
             };
             let l = noise_chol.l();
-            let (Some(r), Some(hw)) = (l.solve_lower_triangular(&residual), l.solve_lower_triangular(&h)) else {
+            let (Some(r), Some(hw)) = (
+                l.solve_lower_triangular(&residual),
+                l.solve_lower_triangular(&h),
+            ) else {
                 continue;
             };
             rows.push((r, hw));
@@ -318,7 +368,8 @@ impl Filter {
         self.gyro_bias += dx.fixed_rows::<3>(BG);
         self.accel_bias += dx.fixed_rows::<3>(BA);
         self.clone.translation.vector += dx.fixed_rows::<3>(CLONE_P);
-        self.clone.rotation = so3::exp(&dx.fixed_rows::<3>(CLONE_THETA).into_owned()) * self.clone.rotation;
+        self.clone.rotation =
+            so3::exp(&dx.fixed_rows::<3>(CLONE_THETA).into_owned()) * self.clone.rotation;
     }
 
     /// The rotation of the left camera since the clone, `cam_now_from_cam_prev`.
@@ -331,9 +382,21 @@ impl Filter {
     /// diverged filter.
     pub fn is_finite(&self) -> bool {
         self.covariance.iter().all(|v| v.is_finite())
-            && self.nav.world_from_imu.translation.vector.iter().all(|v| v.is_finite())
+            && self
+                .nav
+                .world_from_imu
+                .translation
+                .vector
+                .iter()
+                .all(|v| v.is_finite())
             && self.nav.velocity_world.iter().all(|v| v.is_finite())
-            && self.nav.world_from_imu.rotation.coords.iter().all(|v| v.is_finite())
+            && self
+                .nav
+                .world_from_imu
+                .rotation
+                .coords
+                .iter()
+                .all(|v| v.is_finite())
     }
 }
 
@@ -346,15 +409,20 @@ impl Filter {
 /// so `Sigma_xi = G Sigma_(dp, dtheta) G^T` with `G = [[I, p_hat^], [0, I]]`.
 /// The same `xi` holds for any frame rigidly attached to the IMU (the body):
 /// right-multiplying both poses by a constant leaves `T_err` unchanged.
-pub fn pose_covariance_left(covariance: &Covariance, position: &Vector3<f64>) -> nalgebra::Matrix6<f64> {
+pub fn pose_covariance_left(
+    covariance: &Covariance,
+    position: &Vector3<f64>,
+) -> nalgebra::Matrix6<f64> {
     let mut pose = nalgebra::Matrix6::zeros();
     for (i, bi) in [P, THETA].into_iter().enumerate() {
         for (j, bj) in [P, THETA].into_iter().enumerate() {
-            pose.fixed_view_mut::<3, 3>(3 * i, 3 * j).copy_from(&covariance.fixed_view::<3, 3>(bi, bj));
+            pose.fixed_view_mut::<3, 3>(3 * i, 3 * j)
+                .copy_from(&covariance.fixed_view::<3, 3>(bi, bj));
         }
     }
     let mut g = nalgebra::Matrix6::identity();
-    g.fixed_view_mut::<3, 3>(0, 3).copy_from(&so3::hat(position));
+    g.fixed_view_mut::<3, 3>(0, 3)
+        .copy_from(&so3::hat(position));
     g * pose * g.transpose()
 }
 
@@ -395,7 +463,10 @@ mod tests {
             filter.propagate(&at_rest(k * 5_000_000), &at_rest((k + 1) * 5_000_000));
         }
         assert!(filter.nav.world_from_imu.translation.vector.norm() < 1e-12);
-        assert!(filter.covariance[(P, P)] > before + 1e-4, "velocity uncertainty integrates into position");
+        assert!(
+            filter.covariance[(P, P)] > before + 1e-4,
+            "velocity uncertainty integrates into position"
+        );
         assert!(filter.covariance.iter().all(|v| v.is_finite()));
         let symmetric = (filter.covariance - filter.covariance.transpose()).amax();
         assert!(symmetric < 1e-15);
@@ -403,10 +474,23 @@ mod tests {
 
     #[test]
     fn the_jacobian_matches_finite_differences() {
-        let mut filter = Filter::new(level(Vector3::new(0.3, -0.2, 1.0)), ImuNoise::default(), &sigmas());
-        filter.nav.world_from_imu = SE3::from_parts(Vector3::new(0.4, -0.1, 1.1).into(), so3::exp(&Vector3::new(0.05, -0.02, 0.3)));
-        filter.clone = SE3::from_parts(Vector3::new(0.3, -0.2, 1.0).into(), so3::exp(&Vector3::new(0.02, 0.01, 0.25)));
-        let camera_from_imu = SE3::from_parts(Vector3::new(0.0, 0.05, -0.08).into(), so3::exp(&Vector3::new(1.2, -1.2, 1.2)));
+        let mut filter = Filter::new(
+            level(Vector3::new(0.3, -0.2, 1.0)),
+            ImuNoise::default(),
+            &sigmas(),
+        );
+        filter.nav.world_from_imu = SE3::from_parts(
+            Vector3::new(0.4, -0.1, 1.1).into(),
+            so3::exp(&Vector3::new(0.05, -0.02, 0.3)),
+        );
+        filter.clone = SE3::from_parts(
+            Vector3::new(0.3, -0.2, 1.0).into(),
+            so3::exp(&Vector3::new(0.02, 0.01, 0.25)),
+        );
+        let camera_from_imu = SE3::from_parts(
+            Vector3::new(0.0, 0.05, -0.08).into(),
+            so3::exp(&Vector3::new(1.2, -1.2, 1.2)),
+        );
         let landmark = LandmarkObservation {
             point_in_previous_camera: Vector3::new(0.3, -0.2, 2.5),
             point_covariance: Matrix3::identity() * 1e-4,
@@ -415,7 +499,19 @@ mod tests {
         let (base, h, _) = filter.predict(&camera_from_imu, &landmark).unwrap();
         let eps = 1e-7;
         let mut worst = 0.0f64;
-        for k in [P, P + 1, P + 2, THETA, THETA + 1, THETA + 2, CLONE_P, CLONE_P + 2, CLONE_THETA, CLONE_THETA + 1, CLONE_THETA + 2] {
+        for k in [
+            P,
+            P + 1,
+            P + 2,
+            THETA,
+            THETA + 1,
+            THETA + 2,
+            CLONE_P,
+            CLONE_P + 2,
+            CLONE_THETA,
+            CLONE_THETA + 1,
+            CLONE_THETA + 2,
+        ] {
             let mut dx = SVector::<f64, ERROR_DIM>::zeros();
             dx[k] = eps;
             let mut moved = filter.clone();
@@ -435,13 +531,35 @@ mod tests {
         // thinks it moved 0.25 m; landmarks seen from the truth correct it.
         let truth_prev = SE3::translation(0.0, 0.0, 1.0);
         let truth_now = SE3::translation(0.2, 0.0, 1.0);
-        let camera_from_imu = SE3::from_parts(nalgebra::Translation3::identity(), SO3::from_euler_angles(-std::f64::consts::FRAC_PI_2, 0.0, -std::f64::consts::FRAC_PI_2).inverse());
-        let mut filter = Filter::new(NavState { world_from_imu: truth_prev, velocity_world: Vector3::zeros() }, ImuNoise::default(), &sigmas());
-        filter.covariance.fixed_view_mut::<3, 3>(P, P).copy_from(&(Matrix3::identity() * 0.01));
+        let camera_from_imu = SE3::from_parts(
+            nalgebra::Translation3::identity(),
+            SO3::from_euler_angles(
+                -std::f64::consts::FRAC_PI_2,
+                0.0,
+                -std::f64::consts::FRAC_PI_2,
+            )
+            .inverse(),
+        );
+        let mut filter = Filter::new(
+            NavState {
+                world_from_imu: truth_prev,
+                velocity_world: Vector3::zeros(),
+            },
+            ImuNoise::default(),
+            &sigmas(),
+        );
+        filter
+            .covariance
+            .fixed_view_mut::<3, 3>(P, P)
+            .copy_from(&(Matrix3::identity() * 0.01));
         filter.nav.world_from_imu = SE3::translation(0.25, 0.0, 1.0);
         let mut landmarks = Vec::new();
         for i in 0..40 {
-            let point_world = nalgebra::Point3::new(3.0 + (i % 5) as f64 * 0.3, -1.0 + (i / 5) as f64 * 0.25, 0.5 + (i % 7) as f64 * 0.2);
+            let point_world = nalgebra::Point3::new(
+                3.0 + (i % 5) as f64 * 0.3,
+                -1.0 + (i / 5) as f64 * 0.25,
+                0.5 + (i % 7) as f64 * 0.2,
+            );
             let prev_cam = (truth_prev * camera_from_imu.inverse()).inverse() * point_world;
             let now_cam = (truth_now * camera_from_imu.inverse()).inverse() * point_world;
             landmarks.push(LandmarkObservation {
@@ -452,7 +570,8 @@ mod tests {
         }
         let report = filter.update(&camera_from_imu, &landmarks, 1e-3, 1e6);
         assert_eq!(report.used, 40);
-        let error = (filter.nav.world_from_imu.translation.vector - truth_now.translation.vector).norm();
+        let error =
+            (filter.nav.world_from_imu.translation.vector - truth_now.translation.vector).norm();
         assert!(error < 0.01, "position error after update {error}");
     }
 

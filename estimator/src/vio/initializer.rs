@@ -141,7 +141,8 @@ pub fn align_visual_inertial(imu0_from_imu: &[(i64, SE3)], imu: &[ImuSample]) ->
         .zip(&alpha)
         .map(|((t, pose), alpha_j)| {
             let dt = (t - t0) as f64 * 1e-9;
-            (pose.translation.vector - alpha_j - velocity * dt - 0.5 * gravity * dt * dt).norm_squared()
+            (pose.translation.vector - alpha_j - velocity * dt - 0.5 * gravity * dt * dt)
+                .norm_squared()
         })
         .sum::<f64>()
         / n as f64)
@@ -163,7 +164,11 @@ mod tests {
 
     /// A tilted IMU accelerating along world x from 1 m/s: samples and the
     /// true IMU poses relative to the first.
-    fn accelerating_flight() -> (Vec<ImuSample>, Vec<(i64, SE3)>, SO3, Vector3<f64>) {
+    /// IMU samples, visual poses `imu0_from_imu`, the true `world_from_imu0`
+    /// and the true initial velocity of a flight.
+    type Flight = (Vec<ImuSample>, Vec<(i64, SE3)>, SO3, Vector3<f64>);
+
+    fn accelerating_flight() -> Flight {
         let world_from_imu0 = so3::exp(&Vector3::new(0.1, -0.05, 0.7));
         let v0 = Vector3::new(1.0, 0.2, 0.0);
         let accel = Vector3::new(0.5, 0.0, 0.1);
@@ -178,7 +183,10 @@ mod tests {
             .map(|j| {
                 let t = j as f64 * 0.05;
                 let position_world = v0 * t + 0.5 * accel * t * t;
-                let imu0_from_imu = SE3::from_parts((world_from_imu0.inverse() * position_world).into(), SO3::identity());
+                let imu0_from_imu = SE3::from_parts(
+                    (world_from_imu0.inverse() * position_world).into(),
+                    SO3::identity(),
+                );
                 (j * 50_000_000, imu0_from_imu)
             })
             .collect();
@@ -189,7 +197,11 @@ mod tests {
     fn a_moving_start_recovers_gravity_and_velocity() {
         let (imu, poses, world_from_imu0, v0) = accelerating_flight();
         let alignment = align_visual_inertial(&poses, &imu).unwrap();
-        assert!((alignment.gravity_found_m_s2 - GRAVITY_M_S2).abs() < 1e-6, "{}", alignment.gravity_found_m_s2);
+        assert!(
+            (alignment.gravity_found_m_s2 - GRAVITY_M_S2).abs() < 1e-6,
+            "{}",
+            alignment.gravity_found_m_s2
+        );
         assert!(alignment.residual_m < 1e-9);
         // Heading is free; tilt and the velocity's length are not.
         let down_true = world_from_imu0.inverse() * -Vector3::z();
@@ -203,12 +215,18 @@ mod tests {
     fn a_static_start_levels_on_the_accelerometer() {
         let tilt = so3::exp(&Vector3::new(0.2, 0.1, 0.0));
         let imu: Vec<ImuSample> = (0..=200)
-            .map(|k| ImuSample { timestamp_ns: k * 5_000_000, gyro: Vector3::zeros(), accel: tilt.inverse() * Vector3::new(0.0, 0.0, GRAVITY_M_S2) })
+            .map(|k| ImuSample {
+                timestamp_ns: k * 5_000_000,
+                gyro: Vector3::zeros(),
+                accel: tilt.inverse() * Vector3::new(0.0, 0.0, GRAVITY_M_S2),
+            })
             .collect();
         let alignment = align_static(&imu).unwrap();
         let up = alignment.world_from_imu0 * (tilt.inverse() * Vector3::z());
         assert!((up - Vector3::z()).norm() < 1e-12, "{up}");
-        let poses: Vec<(i64, SE3)> = (0..=20).map(|j| (j * 50_000_000, SE3::identity())).collect();
+        let poses: Vec<(i64, SE3)> = (0..=20)
+            .map(|j| (j * 50_000_000, SE3::identity()))
+            .collect();
         let visual = align_visual_inertial(&poses, &imu).unwrap();
         assert!(visual.velocity_world.norm() < 1e-9);
     }

@@ -17,4 +17,3 @@ pub mod frontend;
 pub mod initializer;
 pub mod motion;
 pub mod odometry;
-

@@ -39,7 +39,10 @@ pub fn rigid_alignment(from: &[Vector3<f64>], to: &[Vector3<f64>]) -> Option<SE3
         return None;
     }
     let n = from.len() as f64;
-    let (mean_from, mean_to) = (from.iter().sum::<Vector3<f64>>() / n, to.iter().sum::<Vector3<f64>>() / n);
+    let (mean_from, mean_to) = (
+        from.iter().sum::<Vector3<f64>>() / n,
+        to.iter().sum::<Vector3<f64>>() / n,
+    );
     let mut cross = Matrix3::zeros();
     for (a, b) in from.iter().zip(to) {
         cross += (b - mean_to) * (a - mean_from).transpose();
@@ -86,23 +89,39 @@ impl Draws {
 /// (normalised units), `seed` fixes the draws. The best hypothesis is
 /// refitted on its inliers. `None` with fewer than 6 matches or no
 /// hypothesis with at least 5 inliers.
-pub fn estimate_motion(matches: &[Match], iterations: usize, threshold: f64, seed: u64) -> Option<MotionEstimate> {
+pub fn estimate_motion(
+    matches: &[Match],
+    iterations: usize,
+    threshold: f64,
+    seed: u64,
+) -> Option<MotionEstimate> {
     if matches.len() < 6 {
         return None;
     }
     let mut draws = Draws(seed);
     let mut best: Option<(usize, SE3)> = None;
     for _ in 0..iterations {
-        let (a, b, c) = (draws.next(matches.len()), draws.next(matches.len()), draws.next(matches.len()));
+        let (a, b, c) = (
+            draws.next(matches.len()),
+            draws.next(matches.len()),
+            draws.next(matches.len()),
+        );
         if a == b || b == c || a == c {
             continue;
         }
-        let from = [matches[a].previous, matches[b].previous, matches[c].previous];
+        let from = [
+            matches[a].previous,
+            matches[b].previous,
+            matches[c].previous,
+        ];
         let to = [matches[a].current, matches[b].current, matches[c].current];
         let Some(hypothesis) = rigid_alignment(&from, &to) else {
             continue;
         };
-        let count = matches.iter().filter(|m| reprojection_error(&hypothesis, m) < threshold).count();
+        let count = matches
+            .iter()
+            .filter(|m| reprojection_error(&hypothesis, m) < threshold)
+            .count();
         if best.as_ref().is_none_or(|(n, _)| count > *n) {
             best = Some((count, hypothesis));
         }
@@ -111,7 +130,10 @@ pub fn estimate_motion(matches: &[Match], iterations: usize, threshold: f64, see
     if count < 5 {
         return None;
     }
-    let inliers: Vec<bool> = matches.iter().map(|m| reprojection_error(&hypothesis, m) < threshold).collect();
+    let inliers: Vec<bool> = matches
+        .iter()
+        .map(|m| reprojection_error(&hypothesis, m) < threshold)
+        .collect();
     let (from, to): (Vec<_>, Vec<_>) = matches
         .iter()
         .zip(&inliers)
@@ -119,9 +141,17 @@ pub fn estimate_motion(matches: &[Match], iterations: usize, threshold: f64, see
         .map(|(m, _)| (m.previous, m.current))
         .unzip();
     let aligned = rigid_alignment(&from, &to).unwrap_or(hypothesis);
-    let inlier_matches: Vec<Match> = matches.iter().zip(&inliers).filter(|(_, i)| **i).map(|(m, _)| *m).collect();
+    let inlier_matches: Vec<Match> = matches
+        .iter()
+        .zip(&inliers)
+        .filter(|(_, i)| **i)
+        .map(|(m, _)| *m)
+        .collect();
     let refined = refine_reprojection(aligned, &inlier_matches);
-    let inliers: Vec<bool> = matches.iter().map(|m| reprojection_error(&refined, m) < threshold).collect();
+    let inliers: Vec<bool> = matches
+        .iter()
+        .map(|m| reprojection_error(&refined, m) < threshold)
+        .collect();
     let inlier_count = inliers.iter().filter(|i| **i).count();
     Some(MotionEstimate {
         current_from_previous: refined,
@@ -148,10 +178,21 @@ fn refine_reprojection(start: SE3, matches: &[Match]) -> SE3 {
                 continue;
             }
             let inv_z = 1.0 / p.z;
-            let projection = Matrix2x3::new(inv_z, 0.0, -p.x * inv_z * inv_z, 0.0, inv_z, -p.y * inv_z * inv_z);
+            let projection = Matrix2x3::new(
+                inv_z,
+                0.0,
+                -p.x * inv_z * inv_z,
+                0.0,
+                inv_z,
+                -p.y * inv_z * inv_z,
+            );
             let mut point_jacobian = Matrix3x6::<f64>::zeros();
-            point_jacobian.fixed_view_mut::<3, 3>(0, 0).copy_from(&Matrix3::identity());
-            point_jacobian.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-so3::hat(&p)));
+            point_jacobian
+                .fixed_view_mut::<3, 3>(0, 0)
+                .copy_from(&Matrix3::identity());
+            point_jacobian
+                .fixed_view_mut::<3, 3>(0, 3)
+                .copy_from(&(-so3::hat(&p)));
             let jacobian = projection * point_jacobian;
             let residual = Vector2::new(p.x * inv_z, p.y * inv_z) - m.observed;
             normal += jacobian.transpose() * jacobian;
@@ -176,43 +217,74 @@ mod tests {
     fn scene(motion: &SE3, count: usize) -> Vec<Match> {
         (0..count)
             .map(|i| {
-                let previous = Vector3::new((i % 7) as f64 * 0.4 - 1.2, (i % 5) as f64 * 0.3 - 0.6, 2.0 + (i % 11) as f64 * 0.3);
+                let previous = Vector3::new(
+                    (i % 7) as f64 * 0.4 - 1.2,
+                    (i % 5) as f64 * 0.3 - 0.6,
+                    2.0 + (i % 11) as f64 * 0.3,
+                );
                 let current = (motion * Point3::from(previous)).coords;
-                Match { previous, current, observed: Vector2::new(current.x / current.z, current.y / current.z) }
+                Match {
+                    previous,
+                    current,
+                    observed: Vector2::new(current.x / current.z, current.y / current.z),
+                }
             })
             .collect()
     }
 
     #[test]
     fn alignment_recovers_a_known_motion() {
-        let motion = SE3::from_parts(Vector3::new(0.05, -0.02, 0.1).into(), so3::exp(&Vector3::new(0.02, -0.05, 0.01)));
+        let motion = SE3::from_parts(
+            Vector3::new(0.05, -0.02, 0.1).into(),
+            so3::exp(&Vector3::new(0.02, -0.05, 0.01)),
+        );
         let matches = scene(&motion, 30);
         let (from, to): (Vec<_>, Vec<_>) = matches.iter().map(|m| (m.previous, m.current)).unzip();
         let found = rigid_alignment(&from, &to).unwrap();
-        let (dt, dr) = ((found.translation.vector - motion.translation.vector).norm(), found.rotation.angle_to(&motion.rotation));
+        let (dt, dr) = (
+            (found.translation.vector - motion.translation.vector).norm(),
+            found.rotation.angle_to(&motion.rotation),
+        );
         assert!(dt < 1e-10 && dr < 1e-10, "{dt} {dr}");
     }
 
     #[test]
     fn ransac_finds_the_motion_despite_a_third_of_outliers() {
-        let motion = SE3::from_parts(Vector3::new(0.1, 0.0, 0.05).into(), so3::exp(&Vector3::new(0.0, 0.1, 0.0)));
+        let motion = SE3::from_parts(
+            Vector3::new(0.1, 0.0, 0.05).into(),
+            so3::exp(&Vector3::new(0.0, 0.1, 0.0)),
+        );
         let mut matches = scene(&motion, 60);
         for (i, m) in matches.iter_mut().enumerate().filter(|(i, _)| i % 3 == 0) {
             m.observed += Vector2::new(0.05 + i as f64 * 1e-3, -0.03);
             m.current += Vector3::new(0.3, 0.1, -0.2);
         }
         let estimate = estimate_motion(&matches, 200, 2e-3, 7).unwrap();
-        assert!((estimate.current_from_previous.translation.vector - motion.translation.vector).norm() < 1e-9);
+        assert!(
+            (estimate.current_from_previous.translation.vector - motion.translation.vector).norm()
+                < 1e-9
+        );
         assert!((estimate.inlier_ratio - 40.0 / 60.0).abs() < 1e-12);
-        assert!(estimate.inliers.iter().enumerate().all(|(i, inlier)| *inlier == (i % 3 != 0)));
-        assert_eq!(estimate_motion(&matches, 200, 2e-3, 7), Some(estimate), "deterministic");
+        assert!(
+            estimate
+                .inliers
+                .iter()
+                .enumerate()
+                .all(|(i, inlier)| *inlier == (i % 3 != 0))
+        );
+        assert_eq!(
+            estimate_motion(&matches, 200, 2e-3, 7),
+            Some(estimate),
+            "deterministic"
+        );
     }
 
     #[test]
     fn too_few_or_degenerate_matches_give_none() {
         let matches = scene(&SE3::identity(), 4);
         assert!(estimate_motion(&matches, 50, 1e-3, 1).is_none());
-        let collinear: Vec<Vector3<f64>> = (0..5).map(|i| Vector3::new(i as f64, 0.0, 2.0)).collect();
+        let collinear: Vec<Vector3<f64>> =
+            (0..5).map(|i| Vector3::new(i as f64, 0.0, 2.0)).collect();
         assert!(rigid_alignment(&collinear, &collinear).is_none());
     }
 }

@@ -233,7 +233,7 @@ impl Vio {
         }
         let focal = calibration.rig.left.fx.max(calibration.rig.left.fy);
         Ok(Self {
-            frontend: Frontend::new(calibration.rig.clone(), params.frontend)?,
+            frontend: Frontend::new(calibration.rig, params.frontend)?,
             camera_from_imu: calibration.imu_from_left_camera.inverse(),
             sigma_normalised: params.pixel_sigma_px / focal,
             calibration,
@@ -268,7 +268,12 @@ impl Vio {
     /// ideally the first one after it) and returns the estimates it
     /// produced: none while initialising, the whole window when
     /// initialisation completes, one afterwards.
-    pub fn push_frame(&mut self, timestamp_ns: i64, left: &GrayImage, right: &GrayImage) -> Result<Vec<VioEstimate>, VioError> {
+    pub fn push_frame(
+        &mut self,
+        timestamp_ns: i64,
+        left: &GrayImage,
+        right: &GrayImage,
+    ) -> Result<Vec<VioEstimate>, VioError> {
         if let Some(previous_ns) = self.last_frame_ns
             && timestamp_ns <= previous_ns
         {
@@ -280,20 +285,37 @@ impl Vio {
         }
         let previous_frame_ns = self.last_frame_ns.replace(timestamp_ns);
         match &mut self.phase {
-            Phase::Running { .. } => Ok(self.track(timestamp_ns, left, right)?.into_iter().collect()),
-            Phase::Initializing { .. } => self.collect(timestamp_ns, previous_frame_ns, left, right),
+            Phase::Running { .. } => {
+                Ok(self.track(timestamp_ns, left, right)?.into_iter().collect())
+            }
+            Phase::Initializing { .. } => {
+                self.collect(timestamp_ns, previous_frame_ns, left, right)
+            }
         }
     }
 
     /// One frame of the running filter.
-    fn track(&mut self, timestamp_ns: i64, left: &GrayImage, right: &GrayImage) -> Result<Option<VioEstimate>, VioError> {
+    fn track(
+        &mut self,
+        timestamp_ns: i64,
+        left: &GrayImage,
+        right: &GrayImage,
+    ) -> Result<Option<VioEstimate>, VioError> {
         self.advance_to(timestamp_ns);
-        let Phase::Running { filter, previous_rotation, .. } = &self.phase else {
+        let Phase::Running {
+            filter,
+            previous_rotation,
+            ..
+        } = &self.phase
+        else {
             return Ok(None);
         };
         let r = self.camera_from_imu.rotation;
-        let predicted = r * filter.nav.world_from_imu.rotation.inverse() * *previous_rotation * r.inverse();
-        let features = self.frontend.process(timestamp_ns, left, right, Some(predicted))?;
+        let predicted =
+            r * filter.nav.world_from_imu.rotation.inverse() * *previous_rotation * r.inverse();
+        let features = self
+            .frontend
+            .process(timestamp_ns, left, right, Some(predicted))?;
         let estimate = self.update_with(features);
         let healthy = matches!(&self.phase, Phase::Running { filter, .. } if filter.is_finite());
         if !healthy {
@@ -311,7 +333,14 @@ impl Vio {
     /// samples, interpolating the sample at the frame's time (or holding the
     /// last one across a gap).
     fn advance_to(&mut self, timestamp_ns: i64) {
-        let Phase::Running { filter, time_ns, sample, measured_ns, .. } = &mut self.phase else {
+        let Phase::Running {
+            filter,
+            time_ns,
+            sample,
+            measured_ns,
+            ..
+        } = &mut self.phase
+        else {
             return;
         };
         let params = &self.params;
@@ -322,7 +351,11 @@ impl Vio {
             filter.propagate(from, to);
             if bridged {
                 let dt = (to.timestamp_ns - from.timestamp_ns) as f64 * 1e-9;
-                filter.add_unmeasured_motion(dt, params.gap_accel_sigma_m_s2, params.gap_rate_sigma_rad_s);
+                filter.add_unmeasured_motion(
+                    dt,
+                    params.gap_accel_sigma_m_s2,
+                    params.gap_rate_sigma_rad_s,
+                );
             }
         };
         while let Some(next) = self.queue.front().copied() {
@@ -331,7 +364,12 @@ impl Vio {
             }
             self.queue.pop_front();
             if next.timestamp_ns > *time_ns {
-                step(filter, sample, &next, next.timestamp_ns - *measured_ns > gap_ns);
+                step(
+                    filter,
+                    sample,
+                    &next,
+                    next.timestamp_ns - *measured_ns > gap_ns,
+                );
                 *sample = next;
                 *time_ns = next.timestamp_ns;
                 *measured_ns = next.timestamp_ns;
@@ -339,7 +377,10 @@ impl Vio {
         }
         if *time_ns < timestamp_ns {
             let (at_frame, bridged) = match self.queue.front() {
-                Some(next) => (interpolate(sample, next, timestamp_ns), next.timestamp_ns - *measured_ns > gap_ns),
+                Some(next) => (
+                    interpolate(sample, next, timestamp_ns),
+                    next.timestamp_ns - *measured_ns > gap_ns,
+                ),
                 None => (
                     ImuSample {
                         timestamp_ns,
@@ -372,18 +413,40 @@ impl Vio {
         let (landmarks, matches) = pair_up(keyframe, &features);
         let params = &self.params;
         let since_clone = filter.clone.inverse() * filter.nav.world_from_imu;
-        let keyframe_landmarks = keyframe.features.iter().filter(|f| f.triangulated.is_some()).count();
+        let keyframe_landmarks = keyframe
+            .features
+            .iter()
+            .filter(|f| f.triangulated.is_some())
+            .count();
         let is_keyframe = since_clone.translation.vector.norm() >= params.keyframe_translation_m
             || since_clone.rotation.angle().to_degrees() >= params.keyframe_rotation_deg
             || *frames_since_keyframe >= params.keyframe_max_frames
-            || (landmarks.len() as f64) < params.keyframe_min_tracked_ratio * keyframe_landmarks as f64;
+            || (landmarks.len() as f64)
+                < params.keyframe_min_tracked_ratio * keyframe_landmarks as f64;
         if !is_keyframe {
-            return Some(estimate_of(filter, &self.calibration.body_from_imu, &features, false, 0, 0.0));
+            return Some(estimate_of(
+                filter,
+                &self.calibration.body_from_imu,
+                &features,
+                false,
+                0,
+                0.0,
+            ));
         }
         let threshold = params.ransac_threshold_px * self.sigma_normalised / params.pixel_sigma_px;
-        let motion = estimate_motion(&matches.iter().map(|(_, m)| *m).collect::<Vec<_>>(), params.ransac_iterations, threshold, features.timestamp_ns as u64);
+        let motion = estimate_motion(
+            &matches.iter().map(|(_, m)| *m).collect::<Vec<_>>(),
+            params.ransac_iterations,
+            threshold,
+            features.timestamp_ns as u64,
+        );
         let rejected: Vec<usize> = match &motion {
-            Some(estimate) => matches.iter().zip(&estimate.inliers).filter(|(_, inlier)| !**inlier).map(|((index, _), _)| *index).collect(),
+            Some(estimate) => matches
+                .iter()
+                .zip(&estimate.inliers)
+                .filter(|(_, inlier)| !**inlier)
+                .map(|((index, _), _)| *index)
+                .collect(),
             None => Vec::new(),
         };
         let kept: Vec<LandmarkObservation> = landmarks
@@ -392,17 +455,35 @@ impl Vio {
             .filter(|(i, _)| !rejected.contains(i))
             .map(|(_, l)| *l)
             .collect();
-        let report = filter.update(&self.camera_from_imu, &kept, self.sigma_normalised, params.gate_chi2);
+        let report = filter.update(
+            &self.camera_from_imu,
+            &kept,
+            self.sigma_normalised,
+            params.gate_chi2,
+        );
         filter.clone_current_pose();
         let inlier_ratio = motion.as_ref().map_or(0.0, |m| m.inlier_ratio);
-        let estimate = estimate_of(filter, &self.calibration.body_from_imu, &features, true, report.used, inlier_ratio);
+        let estimate = estimate_of(
+            filter,
+            &self.calibration.body_from_imu,
+            &features,
+            true,
+            report.used,
+            inlier_ratio,
+        );
         *keyframe = features;
         *frames_since_keyframe = 0;
         Some(estimate)
     }
 
     /// One frame of the initialisation window.
-    fn collect(&mut self, timestamp_ns: i64, previous_frame_ns: Option<i64>, left: &GrayImage, right: &GrayImage) -> Result<Vec<VioEstimate>, VioError> {
+    fn collect(
+        &mut self,
+        timestamp_ns: i64,
+        previous_frame_ns: Option<i64>,
+        left: &GrayImage,
+        right: &GrayImage,
+    ) -> Result<Vec<VioEstimate>, VioError> {
         let Phase::Initializing { frames, samples } = &mut self.phase else {
             return Ok(Vec::new());
         };
@@ -412,26 +493,43 @@ impl Vio {
         samples.extend(self.queue.drain(..));
         if frames.is_empty() {
             // Keep one sample before the first frame, for interpolation.
-            let keep_from = samples.partition_point(|s| s.timestamp_ns <= timestamp_ns).saturating_sub(1);
+            let keep_from = samples
+                .partition_point(|s| s.timestamp_ns <= timestamp_ns)
+                .saturating_sub(1);
             samples.drain(..keep_from);
         }
         let predicted = previous_frame_ns.map(|t0| {
             let imu_rotation = gyro_rotation(samples, t0, timestamp_ns);
-            self.camera_from_imu.rotation * imu_rotation.inverse() * self.camera_from_imu.rotation.inverse()
+            self.camera_from_imu.rotation
+                * imu_rotation.inverse()
+                * self.camera_from_imu.rotation.inverse()
         });
-        let features = self.frontend.process(timestamp_ns, left, right, predicted)?;
+        let features = self
+            .frontend
+            .process(timestamp_ns, left, right, predicted)?;
         let imu0_from_imu = match frames.last() {
             None => Some(SE3::identity()),
             Some(last) => last.imu0_from_imu.and_then(|pose| {
                 let (_, matches) = pair_up(&last.features, &features);
-                let threshold = self.params.ransac_threshold_px * self.sigma_normalised / self.params.pixel_sigma_px;
-                let motion = estimate_motion(&matches.iter().map(|(_, m)| *m).collect::<Vec<_>>(), self.params.ransac_iterations, threshold, timestamp_ns as u64)?;
+                let threshold = self.params.ransac_threshold_px * self.sigma_normalised
+                    / self.params.pixel_sigma_px;
+                let motion = estimate_motion(
+                    &matches.iter().map(|(_, m)| *m).collect::<Vec<_>>(),
+                    self.params.ransac_iterations,
+                    threshold,
+                    timestamp_ns as u64,
+                )?;
                 let imu_from_camera = self.calibration.imu_from_left_camera;
-                let previous_from_current_imu = imu_from_camera * motion.current_from_previous.inverse() * imu_from_camera.inverse();
+                let previous_from_current_imu = imu_from_camera
+                    * motion.current_from_previous.inverse()
+                    * imu_from_camera.inverse();
                 Some(pose * previous_from_current_imu)
             }),
         };
-        frames.push(WindowFrame { features, imu0_from_imu });
+        frames.push(WindowFrame {
+            features,
+            imu0_from_imu,
+        });
         let first_ns = frames[0].features.timestamp_ns;
         if ((timestamp_ns - first_ns) as f64) * 1e-9 < self.params.init_window_s {
             return Ok(Vec::new());
@@ -462,12 +560,23 @@ impl Vio {
             return Vec::new();
         };
         let sigmas = self.initial_sigmas(&alignment);
-        let filter = Filter::new(alignment.initial_state(), self.calibration.imu_noise, &sigmas);
+        let filter = Filter::new(
+            alignment.initial_state(),
+            self.calibration.imu_noise,
+            &sigmas,
+        );
         let mut frames = frames.into_iter();
         let (Some(first), Some(&start_sample)) = (frames.next(), window.first()) else {
             return Vec::new();
         };
-        let mut estimates = vec![estimate_of(&filter, &self.calibration.body_from_imu, &first.features, true, 0, 0.0)];
+        let mut estimates = vec![estimate_of(
+            &filter,
+            &self.calibration.body_from_imu,
+            &first.features,
+            true,
+            0,
+            0.0,
+        )];
         self.phase = Phase::Running {
             previous_rotation: filter.nav.world_from_imu.rotation,
             filter: Box::new(filter),
@@ -493,7 +602,11 @@ impl Vio {
         InitialSigmas {
             tilt_rad: p.initial_tilt_sigma_rad,
             // Without the visual motion the start may not have been at rest.
-            velocity_m_s: if alignment.visual { p.initial_velocity_sigma_m_s } else { 1.0 },
+            velocity_m_s: if alignment.visual {
+                p.initial_velocity_sigma_m_s
+            } else {
+                1.0
+            },
             gyro_bias_rad_s: p.initial_gyro_bias_sigma_rad_s,
             accel_bias_m_s2: p.initial_accel_bias_sigma_m_s2,
         }
@@ -501,7 +614,14 @@ impl Vio {
 }
 
 /// The estimate of the filter's current state.
-fn estimate_of(filter: &Filter, body_from_imu: &SE3, features: &FrameFeatures, keyframe: bool, landmarks_used: usize, motion_inlier_ratio: f64) -> VioEstimate {
+fn estimate_of(
+    filter: &Filter,
+    body_from_imu: &SE3,
+    features: &FrameFeatures,
+    keyframe: bool,
+    landmarks_used: usize,
+    motion_inlier_ratio: f64,
+) -> VioEstimate {
     let world_from_imu = filter.nav.world_from_imu;
     VioEstimate {
         timestamp_ns: features.timestamp_ns,
@@ -520,7 +640,10 @@ fn estimate_of(filter: &Filter, body_from_imu: &SE3, features: &FrameFeatures, k
 /// The landmarks of `previous` seen again in `current`, and the 3D-3D
 /// matches among them (with the index of their landmark) for the motion
 /// check.
-fn pair_up(previous: &FrameFeatures, current: &FrameFeatures) -> (Vec<LandmarkObservation>, Vec<(usize, Match)>) {
+fn pair_up(
+    previous: &FrameFeatures,
+    current: &FrameFeatures,
+) -> (Vec<LandmarkObservation>, Vec<(usize, Match)>) {
     let mut landmarks = Vec::new();
     let mut matches = Vec::new();
     for feature in &current.features {
@@ -552,7 +675,8 @@ fn pair_up(previous: &FrameFeatures, current: &FrameFeatures) -> (Vec<LandmarkOb
 
 /// The IMU sample at `t_ns` between `a` and `b`, linearly interpolated.
 fn interpolate(a: &ImuSample, b: &ImuSample, t_ns: i64) -> ImuSample {
-    let s = ((t_ns - a.timestamp_ns) as f64 / (b.timestamp_ns - a.timestamp_ns).max(1) as f64).clamp(0.0, 1.0);
+    let s = ((t_ns - a.timestamp_ns) as f64 / (b.timestamp_ns - a.timestamp_ns).max(1) as f64)
+        .clamp(0.0, 1.0);
     ImuSample {
         timestamp_ns: t_ns,
         gyro: a.gyro + (b.gyro - a.gyro) * s,
@@ -565,11 +689,19 @@ fn resample_from(samples: &[ImuSample], t_ns: i64) -> Vec<ImuSample> {
     let after = samples.partition_point(|s| s.timestamp_ns <= t_ns);
     let first = match (after.checked_sub(1).map(|i| samples[i]), samples.get(after)) {
         (Some(a), Some(b)) => interpolate(&a, b, t_ns),
-        (Some(a), None) => ImuSample { timestamp_ns: t_ns, ..a },
-        (None, Some(b)) => ImuSample { timestamp_ns: t_ns, ..*b },
+        (Some(a), None) => ImuSample {
+            timestamp_ns: t_ns,
+            ..a
+        },
+        (None, Some(b)) => ImuSample {
+            timestamp_ns: t_ns,
+            ..*b
+        },
         (None, None) => return Vec::new(),
     };
-    std::iter::once(first).chain(samples[after..].iter().copied()).collect()
+    std::iter::once(first)
+        .chain(samples[after..].iter().copied())
+        .collect()
 }
 
 /// The IMU rotation `imu0_from_imu1` the gyro integrates from `t0` to `t1`

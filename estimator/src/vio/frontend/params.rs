@@ -151,10 +151,7 @@ impl FrontendParams {
             return invalid("lk_min_eigenvalue", "must be finite and >= 0");
         }
         if !positive(self.forward_backward_threshold_px) {
-            return invalid(
-                "forward_backward_threshold_px",
-                "must be finite and > 0",
-            );
+            return invalid("forward_backward_threshold_px", "must be finite and > 0");
         }
         if self.ncc_half_window_px == 0 || self.ncc_half_window_px > MAX_NCC_HALF_WINDOW {
             return invalid("ncc_half_window_px", "must lie in 1..=10");

@@ -117,7 +117,12 @@ impl ImagePyramid {
                 &mut self.scratch,
             );
         }
-        for ((level, gx), gy) in self.levels.iter().zip(&mut self.grad_x).zip(&mut self.grad_y) {
+        for ((level, gx), gy) in self
+            .levels
+            .iter()
+            .zip(&mut self.grad_x)
+            .zip(&mut self.grad_y)
+        {
             scharr_gradients(
                 level.as_slice(),
                 level.width(),
@@ -141,7 +146,10 @@ fn pad_edges(data: &mut [f32], stride: usize, width: usize, height: usize, pad: 
     for row in 0..pad {
         data.copy_within(pad * stride..(pad + 1) * stride, row * stride);
         let last = pad + height - 1;
-        data.copy_within(last * stride..(last + 1) * stride, (last + 1 + row) * stride);
+        data.copy_within(
+            last * stride..(last + 1) * stride,
+            (last + 1 + row) * stride,
+        );
     }
 }
 
@@ -172,20 +180,31 @@ fn downsample(
             &source[r * source_stride + first..=r * source_stride + last]
         };
         let (r0, r1, r2, r3, r4) = (row(0), row(1), row(2), row(3), row(4));
-        for (out, ((((a, b), c), d), e)) in
-            scratch.iter_mut().zip(r0.iter().zip(r1).zip(r2).zip(r3).zip(r4))
+        for (out, ((((a, b), c), d), e)) in scratch
+            .iter_mut()
+            .zip(r0.iter().zip(r1).zip(r2).zip(r3).zip(r4))
         {
             *out = k2 * (a + e) + k1 * (b + d) + k0 * c;
         }
-        let line = &mut target[(i + target_pad) * target_stride..(i + target_pad + 1) * target_stride];
-        for (j, out) in line[target_pad..target_pad + target_width].iter_mut().enumerate() {
+        let line =
+            &mut target[(i + target_pad) * target_stride..(i + target_pad + 1) * target_stride];
+        for (j, out) in line[target_pad..target_pad + target_width]
+            .iter_mut()
+            .enumerate()
+        {
             let c = 2 * j + 2;
             *out = k2 * (scratch[c - 2] + scratch[c + 2])
                 + k1 * (scratch[c - 1] + scratch[c + 1])
                 + k0 * scratch[c];
         }
     }
-    pad_edges(target, target_stride, target_width, target_height, target_pad);
+    pad_edges(
+        target,
+        target_stride,
+        target_width,
+        target_height,
+        target_pad,
+    );
 }
 
 /// The x and y Scharr derivatives of the row-major `image` (rows of

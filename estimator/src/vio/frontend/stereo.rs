@@ -71,8 +71,11 @@ impl RowNcc {
         self.patch.clear();
         for row in (v - half)..=(v + half) {
             let start = (row * width + u - half) as usize;
-            self.patch
-                .extend(left.pixels[start..start + side].iter().map(|&p| f32::from(p)));
+            self.patch.extend(
+                left.pixels[start..start + side]
+                    .iter()
+                    .map(|&p| f32::from(p)),
+            );
         }
         let count = (side * side) as f32;
         let mean = self.patch.iter().sum::<f32>() / count;
@@ -103,8 +106,11 @@ impl RowNcc {
         for (r, row) in ((v - half)..=(v + half)).enumerate() {
             let start = (row * width + x_lo - half) as usize;
             self.strip.clear();
-            self.strip
-                .extend(right.pixels[start..start + strip].iter().map(|&p| f32::from(p)));
+            self.strip.extend(
+                right.pixels[start..start + strip]
+                    .iter()
+                    .map(|&p| f32::from(p)),
+            );
             let pixels = &self.strip;
             for (k, &weight) in self.patch[r * side..(r + 1) * side].iter().enumerate() {
                 for (c, &p) in self.correlation.iter_mut().zip(&pixels[k..k + positions]) {
@@ -132,11 +138,12 @@ impl RowNcc {
                 sum_sq += self.column_sum_sq[i + side - 1] - self.column_sum_sq[i - 1];
             }
             let right_energy = sum_sq - sum * sum / count;
-            self.scores.push(if right_energy > MIN_PATCH_VARIANCE * count {
-                self.correlation[i] / (left_energy * right_energy).sqrt()
-            } else {
-                f32::NEG_INFINITY
-            });
+            self.scores
+                .push(if right_energy > MIN_PATCH_VARIANCE * count {
+                    self.correlation[i] / (left_energy * right_energy).sqrt()
+                } else {
+                    f32::NEG_INFINITY
+                });
         }
 
         let (best, &score) = self
