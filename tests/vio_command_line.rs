@@ -1,6 +1,8 @@
-//! `muse vio` and `muse evaluate` as a user runs them: on a generated
-//! dataset rewritten the way the real EuRoC files are laid out (CRLF line
-//! endings, a space after each comma), and with errors that name the file.
+//! `muse vio` and `muse evaluate` as a user runs them: on a dataset
+//! generated from a real EuRoC flight (V1_01, replayed from the trajectory
+//! in `data/trajectories`) and rewritten the way the real EuRoC files are
+//! laid out (CRLF line endings, a space after each comma), and with errors
+//! that name the file.
 
 use std::path::Path;
 use std::process::{Command, Output};
@@ -40,11 +42,12 @@ fn rewrite_like_euroc(root: &Path) {
 #[test]
 fn vio_runs_on_a_euroc_style_folder_and_evaluate_reports_ate_and_nees() {
     let dir = tempfile::tempdir().unwrap();
-    let dataset = dir.path().join("circle");
+    let dataset = dir.path().join("v1_01");
+    let scenario = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/replay_euroc_v1_01.toml");
     let output = muse(&[
         "generate",
         "--scenario",
-        "circle",
+        scenario.to_str().unwrap(),
         "--duration",
         "8",
         "--out",
@@ -86,6 +89,8 @@ fn vio_runs_on_a_euroc_style_folder_and_evaluate_reports_ate_and_nees() {
         estimate.to_str().unwrap(),
         "--cov",
         covariance.to_str().unwrap(),
+        "--rpe-m",
+        "0.5",
     ]);
     let report = text(&output);
     assert!(output.status.success(), "{report}");
@@ -101,7 +106,7 @@ fn vio_runs_on_a_euroc_style_folder_and_evaluate_reports_ate_and_nees() {
         .unwrap_or_else(|| panic!("no ATE in {ate_line}"));
     assert!(ate_m < 0.05, "{report}");
     assert!(report.contains("NEES (6 DoF"), "{report}");
-    assert!(report.contains("RPE over   1.0 m"), "{report}");
+    assert!(report.contains("RPE over   0.5 m"), "{report}");
 }
 
 #[test]
