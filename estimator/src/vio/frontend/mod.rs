@@ -93,7 +93,8 @@ pub struct TrackStats {
     /// image, or forward-backward rejection).
     pub lost: usize,
     /// Of `lost`: features that LK tracked into the image but whose
-    /// backward track missed the start by more than the threshold.
+    /// backward track failed or missed the start by more than the
+    /// threshold.
     pub forward_backward_rejected: usize,
     /// Features with a right-image match.
     pub stereo_matched: usize,
