@@ -5,7 +5,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 
-use muse_estimator::vio::odometry::{Vio, VioParams};
+use muse_estimator::vio::odometry::{ImuFeed, Vio, VioParams};
 use muse_scenarios::generate::generate;
 use muse_scenarios::runner::vio_calibration;
 use muse_scenarios::scenario::Scenario;
@@ -115,14 +115,9 @@ pub fn bench_vio(scenario: &Scenario, repeats: usize) -> Result<()> {
         let started = Instant::now();
         estimates = one_thread.install(|| -> Result<usize> {
             let mut produced = 0;
-            let mut samples = recording.imu.iter().peekable();
+            let mut imu = ImuFeed::new(&recording.imu);
             for frame in &recording.frames {
-                while let Some(sample) = samples.next_if(|s| s.timestamp_ns <= frame.timestamp_ns) {
-                    vio.push_imu(*sample)?;
-                }
-                if let Some(sample) = samples.next() {
-                    vio.push_imu(*sample)?;
-                }
+                imu.push_through(&mut vio, frame.timestamp_ns)?;
                 produced += vio
                     .push_frame(frame.timestamp_ns, &frame.left, &frame.right)?
                     .len();

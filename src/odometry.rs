@@ -16,7 +16,7 @@ use muse_estimator::formats::trajectory_file::read_trajectory;
 use muse_estimator::formats::tum::write_tum;
 use muse_estimator::metrics::evaluation::{Evaluation, EvaluationOptions, evaluate};
 use muse_estimator::vio::dataset::{load_euroc, run_vio};
-use muse_estimator::vio::odometry::VioParams;
+use muse_estimator::vio::odometry::{VioEstimate, VioParams};
 
 #[derive(Args)]
 pub struct VioArgs {
@@ -112,13 +112,7 @@ pub fn run_vio_command(args: &VioArgs) -> Result<()> {
             input.frames.len()
         );
     }
-    let poses: Vec<PoseStamped> = estimates
-        .iter()
-        .map(|e| PoseStamped {
-            timestamp_ns: e.timestamp_ns,
-            world_from_body: e.world_from_body,
-        })
-        .collect();
+    let poses: Vec<PoseStamped> = estimates.iter().map(VioEstimate::pose).collect();
     write_atomically(&args.out, |path| Ok(write_tum(path, &poses)?))?;
     if let Some(cov) = &args.cov {
         let covariances: Vec<PoseCovariance> = estimates

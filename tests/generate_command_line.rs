@@ -1,23 +1,11 @@
 //! `muse generate` as a user runs it: the default scenario, the refusal to
 //! overwrite, and errors that name the file and line.
 
+mod common;
+
 use std::path::Path;
-use std::process::{Command, Output};
 
-fn muse(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_muse"))
-        .args(args)
-        .output()
-        .unwrap()
-}
-
-fn text(output: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&output.stdout),
-        String::from_utf8_lossy(&output.stderr)
-    )
-}
+use common::{muse, text};
 
 #[test]
 fn default_scenario_writes_a_euroc_dataset_readable_back() {

@@ -4,25 +4,28 @@
 //! laid out (CRLF line endings, a space after each comma), and with errors
 //! that name the file.
 
+mod common;
+
 use std::path::Path;
-use std::process::{Command, Output};
+
+use common::{muse, text};
 
 use muse_estimator::formats::covariance::read_covariance_csv;
 use muse_estimator::formats::tum::read_tum;
 
-fn muse(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_muse"))
-        .args(args)
-        .output()
-        .unwrap()
-}
-
-fn text(output: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&output.stdout),
-        String::from_utf8_lossy(&output.stderr)
-    )
+/// `muse generate --scenario SCENARIO --duration DURATION_S --out OUT`,
+/// which must succeed.
+fn generate(scenario: &str, duration_s: &str, out: &Path) {
+    let output = muse(&[
+        "generate",
+        "--scenario",
+        scenario,
+        "--duration",
+        duration_s,
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(output.status.success(), "{}", text(&output));
 }
 
 /// Rewrites every `data.csv` under `root` with CRLF line endings and a space
@@ -44,16 +47,7 @@ fn vio_runs_on_a_euroc_style_folder_and_evaluate_reports_ate_and_nees() {
     let dir = tempfile::tempdir().unwrap();
     let dataset = dir.path().join("v1_01");
     let scenario = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/replay_euroc_v1_01.toml");
-    let output = muse(&[
-        "generate",
-        "--scenario",
-        scenario.to_str().unwrap(),
-        "--duration",
-        "8",
-        "--out",
-        dataset.to_str().unwrap(),
-    ]);
-    assert!(output.status.success(), "{}", text(&output));
+    generate(scenario.to_str().unwrap(), "8", &dataset);
     rewrite_like_euroc(&dataset);
     let estimate = dir.path().join("estimate.tum");
     let covariance = dir.path().join("estimate_cov.csv");
@@ -113,16 +107,7 @@ fn vio_runs_on_a_euroc_style_folder_and_evaluate_reports_ate_and_nees() {
 fn vio_names_the_missing_file_and_keeps_an_existing_output() {
     let dir = tempfile::tempdir().unwrap();
     let dataset = dir.path().join("hover");
-    let output = muse(&[
-        "generate",
-        "--scenario",
-        "hover",
-        "--duration",
-        "2",
-        "--out",
-        dataset.to_str().unwrap(),
-    ]);
-    assert!(output.status.success(), "{}", text(&output));
+    generate("hover", "2", &dataset);
     std::fs::remove_file(dataset.join("mav0/cam1/sensor.yaml")).unwrap();
     let estimate = dir.path().join("estimate.tum");
     std::fs::write(&estimate, "# an earlier result\n").unwrap();

@@ -57,13 +57,7 @@ impl VioRun {
 
     /// Estimated poses, `world_from_body` in the VIO's world.
     pub fn estimated_poses(&self) -> Vec<PoseStamped> {
-        self.estimates
-            .iter()
-            .map(|e| PoseStamped {
-                timestamp_ns: e.timestamp_ns,
-                world_from_body: e.world_from_body,
-            })
-            .collect()
+        self.estimates.iter().map(VioEstimate::pose).collect()
     }
 }
 

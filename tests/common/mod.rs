@@ -2,9 +2,27 @@
 #![allow(dead_code)] // each suite uses a subset of the helpers
 
 use std::path::PathBuf;
+use std::process::{Command, Output};
 
 use muse_scenarios::scenario::Scenario;
 use muse_sim::flight::{Recording, fly};
+
+/// Runs the `muse` binary with `args`.
+pub fn muse(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_muse"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+/// A command's standard output and error, together.
+pub fn text(output: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&output.stdout),
+        String::from_utf8_lossy(&output.stderr)
+    )
+}
 
 /// A shipped scenario file by name (`scenarios/NAME.toml`), with its
 /// cameras as the file says.

@@ -7,7 +7,8 @@ use nalgebra::Matrix6;
 
 use super::nees::{NeesError, NeesReport, nees_report, reference_at_estimate_origin};
 use super::trajectory::{
-    Alignment, ErrorStats, PoseRelation, RpeDelta, TrajectoryError, ape, associate, rpe,
+    Alignment, AssociatedTrajectories, ErrorStats, PoseRelation, RpeDelta, TrajectoryError, ape,
+    associate_trajectories, rpe,
 };
 use crate::data::PoseStamped;
 
@@ -103,15 +104,10 @@ pub fn evaluate(
     covariances: Option<&[(i64, Matrix6<f64>)]>,
     options: &EvaluationOptions,
 ) -> Result<Evaluation, EvaluationError> {
-    let pairs = associate(reference, estimate, options.max_diff_ns)?;
-    if pairs.is_empty() {
-        return Err(TrajectoryError::NoMatches {
-            max_diff_ns: options.max_diff_ns,
-        }
-        .into());
-    }
-    let matched_reference: Vec<PoseStamped> = pairs.iter().map(|&(r, _)| reference[r]).collect();
-    let matched_estimate: Vec<PoseStamped> = pairs.iter().map(|&(_, e)| estimate[e]).collect();
+    let AssociatedTrajectories {
+        reference: matched_reference,
+        estimate: matched_estimate,
+    } = associate_trajectories(reference, estimate, options.max_diff_ns)?;
     let position = |pose: &PoseStamped| pose.world_from_body.translation.vector;
     let distance_m = matched_reference
         .windows(2)
@@ -148,7 +144,7 @@ pub fn evaluate(
         .map(|covariances| nees_of(&matched_reference, &matched_estimate, covariances, options))
         .transpose()?;
     Ok(Evaluation {
-        pairs: pairs.len(),
+        pairs: matched_reference.len(),
         distance_m,
         duration_s,
         ate_se3: ate(Alignment::Se3, PoseRelation::TranslationPart)?,

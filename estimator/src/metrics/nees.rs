@@ -270,16 +270,7 @@ pub fn reference_in_estimate_world(
     reference: &[PoseStamped],
     estimate: &[PoseStamped],
 ) -> Result<Vec<PoseStamped>, NeesError> {
-    if reference.len() != estimate.len() {
-        return Err(TrajectoryError::LengthMismatch {
-            reference: reference.len(),
-            estimate: estimate.len(),
-        }
-        .into());
-    }
-    if reference.is_empty() {
-        return Err(NeesError::Empty);
-    }
+    check_paired(reference, estimate)?;
     let position = |pose: &PoseStamped| pose.world_from_body.translation.vector;
     let centroid = |poses: &[PoseStamped]| {
         poses.iter().map(position).sum::<Vector3<f64>>() / poses.len() as f64
@@ -294,18 +285,12 @@ pub fn reference_in_estimate_world(
         cross += a.x * b.y - a.y * b.x;
         dot += a.x * b.x + a.y * b.y;
     }
-    let yaw = SO3::from_axis_angle(&Vector3::z_axis(), cross.atan2(dot));
-    let estimate_from_reference = SE3::from_parts(
-        Translation3::from(estimate_centroid - yaw * reference_centroid),
-        yaw,
-    );
-    Ok(reference
-        .iter()
-        .map(|pose| PoseStamped {
-            timestamp_ns: pose.timestamp_ns,
-            world_from_body: estimate_from_reference * pose.world_from_body,
-        })
-        .collect())
+    Ok(moved_about_vertical(
+        reference,
+        cross.atan2(dot),
+        &reference_centroid,
+        &estimate_centroid,
+    ))
 }
 
 /// The reference moved into the estimate's world frame by the rotation
@@ -319,6 +304,27 @@ pub fn reference_at_estimate_origin(
     reference: &[PoseStamped],
     estimate: &[PoseStamped],
 ) -> Result<Vec<PoseStamped>, NeesError> {
+    check_paired(reference, estimate)?;
+    let (reference_pose, estimate_pose) =
+        (&reference[0].world_from_body, &estimate[0].world_from_body);
+    // The heading difference: the yaw of the body x axis in both worlds, or
+    // of its y axis when x points nearly straight up in the reference.
+    let x_up = (reference_pose.rotation * Vector3::x()).xy().norm() <= 0.1;
+    let axis = if x_up { Vector3::y() } else { Vector3::x() };
+    let heading = |pose: &SE3| {
+        let direction = pose.rotation * axis;
+        direction.y.atan2(direction.x)
+    };
+    Ok(moved_about_vertical(
+        reference,
+        heading(estimate_pose) - heading(reference_pose),
+        &reference_pose.translation.vector,
+        &estimate_pose.translation.vector,
+    ))
+}
+
+/// Refuses slices of different lengths, or empty ones.
+fn check_paired(reference: &[PoseStamped], estimate: &[PoseStamped]) -> Result<(), NeesError> {
     if reference.len() != estimate.len() {
         return Err(TrajectoryError::LengthMismatch {
             reference: reference.len(),
@@ -326,42 +332,32 @@ pub fn reference_at_estimate_origin(
         }
         .into());
     }
-    let (Some(first_reference), Some(first_estimate)) = (reference.first(), estimate.first())
-    else {
+    if reference.is_empty() {
         return Err(NeesError::Empty);
-    };
-    let (reference_pose, estimate_pose) = (
-        &first_reference.world_from_body,
-        &first_estimate.world_from_body,
-    );
-    // The heading difference: the yaw of the body x axis (or of y, when x
-    // points nearly straight up) in both worlds.
-    let heading = |pose: &SE3| {
-        let x = pose.rotation * Vector3::x();
-        let axis = if x.xy().norm() > 0.1 {
-            x
-        } else {
-            pose.rotation * Vector3::y()
-        };
-        axis.y.atan2(axis.x)
-    };
-    let yaw = SO3::from_axis_angle(
-        &Vector3::z_axis(),
-        heading(estimate_pose) - heading(reference_pose),
-    );
+    }
+    Ok(())
+}
+
+/// `reference` moved by the rotation of `yaw_rad` about the vertical that
+/// takes `reference_point` to `estimate_point`.
+fn moved_about_vertical(
+    reference: &[PoseStamped],
+    yaw_rad: f64,
+    reference_point: &Vector3<f64>,
+    estimate_point: &Vector3<f64>,
+) -> Vec<PoseStamped> {
+    let yaw = SO3::from_axis_angle(&Vector3::z_axis(), yaw_rad);
     let estimate_from_reference = SE3::from_parts(
-        Translation3::from(
-            estimate_pose.translation.vector - yaw * reference_pose.translation.vector,
-        ),
+        Translation3::from(estimate_point - yaw * reference_point),
         yaw,
     );
-    Ok(reference
+    reference
         .iter()
         .map(|pose| PoseStamped {
             timestamp_ns: pose.timestamp_ns,
             world_from_body: estimate_from_reference * pose.world_from_body,
         })
-        .collect())
+        .collect()
 }
 
 /// The chi-square cumulative distribution `P(X <= x)` for `dof > 0` degrees

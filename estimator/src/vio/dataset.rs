@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use super::camera_model::{CameraModel, StereoRig};
-use super::odometry::{Vio, VioCalibration, VioError, VioEstimate, VioParams};
+use super::odometry::{ImuFeed, Vio, VioCalibration, VioError, VioEstimate, VioParams};
 use crate::data::ImuSample;
 use crate::formats::FormatError;
 use crate::formats::euroc::{EurocCamera, EurocPaths, read_camera_csv, read_imu_csv};
@@ -130,16 +130,9 @@ pub fn run_vio(
 ) -> Result<Vec<VioEstimate>, DatasetError> {
     let mut vio = Vio::new(input.calibration.clone(), params.clone())?;
     let mut estimates = Vec::with_capacity(input.frames.len());
-    let mut next_sample = 0;
+    let mut imu = ImuFeed::new(&input.imu);
     for (done, frame) in input.frames.iter().enumerate() {
-        while next_sample < input.imu.len() {
-            let sample = input.imu[next_sample];
-            vio.push_imu(sample)?;
-            next_sample += 1;
-            if sample.timestamp_ns >= frame.timestamp_ns {
-                break;
-            }
-        }
+        imu.push_through(&mut vio, frame.timestamp_ns)?;
         let left = read_gray_png(&frame.left)?;
         let right = read_gray_png(&frame.right)?;
         estimates.extend(vio.push_frame(frame.timestamp_ns, &left, &right)?);

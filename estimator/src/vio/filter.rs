@@ -26,7 +26,7 @@ use nalgebra::{DMatrix, DVector, Matrix2, Matrix3, SMatrix, SVector, Vector2, Ve
 
 use crate::data::{ImuNoise, ImuSample};
 use crate::inertial::{NavState, propagate};
-use crate::lie::{SE3, SO3, so3};
+use crate::lie::{SE3, so3};
 
 /// Dimension of the error state.
 pub const ERROR_DIM: usize = 21;
@@ -80,17 +80,6 @@ pub struct LandmarkObservation {
     pub point_covariance: Matrix3<f64>,
     /// Where the left camera sees it now, normalised image coordinates.
     pub normalised_now: Vector2<f64>,
-}
-
-/// What a visual update did.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct UpdateReport {
-    /// Landmarks offered.
-    pub offered: usize,
-    /// Landmarks used (inside the chi-square gate).
-    pub used: usize,
-    /// Norm of the state correction's pose part (m and rad combined).
-    pub correction_norm: f64,
 }
 
 impl Filter {
@@ -274,14 +263,15 @@ impl Filter {
     /// The visual update: each landmark triangulated at the cloned frame and
     /// seen now in the left camera (normalised coordinates with isotropic
     /// noise `sigma_normalised`). Landmarks failing the chi-square gate at
-    /// `gate` (2 DoF) are left out. Returns what was used.
+    /// `gate` (2 DoF) are left out. Returns how many landmarks were used: 0
+    /// when fewer than three passed, and no update was made.
     pub fn update(
         &mut self,
         camera_from_imu: &SE3,
         landmarks: &[LandmarkObservation],
         sigma_normalised: f64,
         gate: f64,
-    ) -> UpdateReport {
+    ) -> usize {
         let mut rows: Vec<(Vector2<f64>, SMatrix<f64, 2, ERROR_DIM>)> =
             Vec::with_capacity(landmarks.len());
         let pixel_noise = Matrix2::identity() * sigma_normalised.powi(2);
@@ -311,14 +301,8 @@ impl Filter {
             };
             rows.push((r, hw));
         }
-        let mut report = UpdateReport {
-            offered: landmarks.len(),
-            used: rows.len(),
-            correction_norm: 0.0,
-        };
         if rows.len() < 3 {
-            report.used = 0;
-            return report;
+            return 0;
         }
         let m = 2 * rows.len();
         let mut h = DMatrix::<f64>::zeros(m, ERROR_DIM);
@@ -341,8 +325,7 @@ impl Filter {
         let p = DMatrix::from_iterator(ERROR_DIM, ERROR_DIM, self.covariance.iter().copied());
         let s = &h_small * &p * h_small.transpose() + DMatrix::<f64>::identity(k_rows, k_rows);
         let Some(s_chol) = s.cholesky() else {
-            report.used = 0;
-            return report;
+            return 0;
         };
         let pht = &p * h_small.transpose();
         let gain = s_chol.solve(&pht.transpose()).transpose();
@@ -352,9 +335,8 @@ impl Filter {
         self.covariance = Covariance::from_iterator(updated.iter().copied());
         self.covariance = 0.5 * (self.covariance + self.covariance.transpose());
         let dx = SVector::<f64, ERROR_DIM>::from_iterator(correction.iter().copied());
-        report.correction_norm = dx.fixed_rows::<9>(0).norm();
         self.inject(&dx);
-        report
+        rows.len()
     }
 
     /// Adds an error-state correction to the nominal state.
@@ -370,12 +352,6 @@ impl Filter {
         self.clone.translation.vector += dx.fixed_rows::<3>(CLONE_P);
         self.clone.rotation =
             so3::exp(&dx.fixed_rows::<3>(CLONE_THETA).into_owned()) * self.clone.rotation;
-    }
-
-    /// The rotation of the left camera since the clone, `cam_now_from_cam_prev`.
-    pub fn camera_rotation_since_clone(&self, camera_from_imu: &SE3) -> SO3 {
-        let r = camera_from_imu.rotation;
-        r * self.nav.world_from_imu.rotation.inverse() * self.clone.rotation * r.inverse()
     }
 
     /// Whether the state and covariance are finite: a check against a
@@ -430,6 +406,7 @@ pub fn pose_covariance_left(
 mod tests {
     use super::*;
     use crate::inertial::GRAVITY_M_S2;
+    use crate::lie::SO3;
 
     fn level(position: Vector3<f64>) -> NavState {
         NavState {
@@ -568,8 +545,8 @@ mod tests {
                 normalised_now: Vector2::new(now_cam.x / now_cam.z, now_cam.y / now_cam.z),
             });
         }
-        let report = filter.update(&camera_from_imu, &landmarks, 1e-3, 1e6);
-        assert_eq!(report.used, 40);
+        let used = filter.update(&camera_from_imu, &landmarks, 1e-3, 1e6);
+        assert_eq!(used, 40);
         let error =
             (filter.nav.world_from_imu.translation.vector - truth_now.translation.vector).norm();
         assert!(error < 0.01, "position error after update {error}");

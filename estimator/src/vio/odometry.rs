@@ -21,8 +21,8 @@ use super::camera_model::StereoRig;
 use super::filter::{Filter, InitialSigmas, LandmarkObservation, pose_covariance_left};
 use super::frontend::{FrameFeatures, Frontend, FrontendError, FrontendParams, TrackStats};
 use super::initializer::{Alignment, align_static, align_visual_inertial};
-use super::motion::{Match, estimate_motion};
-use crate::data::{GrayImage, ImuNoise, ImuSample};
+use super::motion::{Match, MotionEstimate, estimate_motion};
+use crate::data::{GrayImage, ImuNoise, ImuSample, PoseStamped};
 use crate::lie::{SE3, SO3, so3};
 
 /// Everything about the sensors the VIO needs, as a dataset's `sensor.yaml`
@@ -141,6 +141,16 @@ pub struct VioEstimate {
     pub motion_inlier_ratio: f64,
 }
 
+impl VioEstimate {
+    /// The pose alone, `world_from_body` at the frame's time.
+    pub fn pose(&self) -> PoseStamped {
+        PoseStamped {
+            timestamp_ns: self.timestamp_ns,
+            world_from_body: self.world_from_body,
+        }
+    }
+}
+
 /// Errors of the VIO.
 #[derive(Debug, thiserror::Error)]
 pub enum VioError {
@@ -203,7 +213,10 @@ pub struct Vio {
     params: VioParams,
     frontend: Frontend,
     camera_from_imu: SE3,
+    /// [`VioParams::pixel_sigma_px`] in normalised image coordinates.
     sigma_normalised: f64,
+    /// [`VioParams::ransac_threshold_px`] in normalised image coordinates.
+    ransac_threshold_normalised: f64,
     /// Samples not yet used by the filter.
     queue: VecDeque<ImuSample>,
     last_imu_ns: Option<i64>,
@@ -236,6 +249,7 @@ impl Vio {
             frontend: Frontend::new(calibration.rig, params.frontend)?,
             camera_from_imu: calibration.imu_from_left_camera.inverse(),
             sigma_normalised: params.pixel_sigma_px / focal,
+            ransac_threshold_normalised: params.ransac_threshold_px / focal,
             calibration,
             params,
             queue: VecDeque::new(),
@@ -310,9 +324,9 @@ impl Vio {
         else {
             return Ok(None);
         };
-        let r = self.camera_from_imu.rotation;
-        let predicted =
-            r * filter.nav.world_from_imu.rotation.inverse() * *previous_rotation * r.inverse();
+        let imu_previous_from_imu_now =
+            previous_rotation.inverse() * filter.nav.world_from_imu.rotation;
+        let predicted = camera_rotation(&self.camera_from_imu, &imu_previous_from_imu_now);
         let features = self
             .frontend
             .process(timestamp_ns, left, right, Some(predicted))?;
@@ -433,12 +447,11 @@ impl Vio {
                 0.0,
             ));
         }
-        let threshold = params.ransac_threshold_px * self.sigma_normalised / params.pixel_sigma_px;
-        let motion = estimate_motion(
-            &matches.iter().map(|(_, m)| *m).collect::<Vec<_>>(),
+        let motion = check_motion(
+            &matches,
             params.ransac_iterations,
-            threshold,
-            features.timestamp_ns as u64,
+            self.ransac_threshold_normalised,
+            features.timestamp_ns,
         );
         let rejected: Vec<usize> = match &motion {
             Some(estimate) => matches
@@ -455,7 +468,7 @@ impl Vio {
             .filter(|(i, _)| !rejected.contains(i))
             .map(|(_, l)| *l)
             .collect();
-        let report = filter.update(
+        let used = filter.update(
             &self.camera_from_imu,
             &kept,
             self.sigma_normalised,
@@ -468,7 +481,7 @@ impl Vio {
             &self.calibration.body_from_imu,
             &features,
             true,
-            report.used,
+            used,
             inlier_ratio,
         );
         *keyframe = features;
@@ -499,10 +512,10 @@ impl Vio {
             samples.drain(..keep_from);
         }
         let predicted = previous_frame_ns.map(|t0| {
-            let imu_rotation = gyro_rotation(samples, t0, timestamp_ns);
-            self.camera_from_imu.rotation
-                * imu_rotation.inverse()
-                * self.camera_from_imu.rotation.inverse()
+            camera_rotation(
+                &self.camera_from_imu,
+                &gyro_rotation(samples, t0, timestamp_ns),
+            )
         });
         let features = self
             .frontend
@@ -511,13 +524,11 @@ impl Vio {
             None => Some(SE3::identity()),
             Some(last) => last.imu0_from_imu.and_then(|pose| {
                 let (_, matches) = pair_up(&last.features, &features);
-                let threshold = self.params.ransac_threshold_px * self.sigma_normalised
-                    / self.params.pixel_sigma_px;
-                let motion = estimate_motion(
-                    &matches.iter().map(|(_, m)| *m).collect::<Vec<_>>(),
+                let motion = check_motion(
+                    &matches,
                     self.params.ransac_iterations,
-                    threshold,
-                    timestamp_ns as u64,
+                    self.ransac_threshold_normalised,
+                    timestamp_ns,
                 )?;
                 let imu_from_camera = self.calibration.imu_from_left_camera;
                 let previous_from_current_imu = imu_from_camera
@@ -613,6 +624,34 @@ impl Vio {
     }
 }
 
+/// A recorded IMU log handed to a [`Vio`] frame by frame, as it would
+/// arrive live.
+pub struct ImuFeed<'a> {
+    samples: &'a [ImuSample],
+    next: usize,
+}
+
+impl<'a> ImuFeed<'a> {
+    /// A feed of `samples` (in time order), from the first.
+    pub fn new(samples: &'a [ImuSample]) -> Self {
+        Self { samples, next: 0 }
+    }
+
+    /// Pushes the samples not yet pushed up to and including the first one
+    /// at or after `frame_ns`, so that [`Vio::push_frame`] can interpolate
+    /// the IMU at the frame's time.
+    pub fn push_through(&mut self, vio: &mut Vio, frame_ns: i64) -> Result<(), VioError> {
+        while let Some(sample) = self.samples.get(self.next) {
+            vio.push_imu(*sample)?;
+            self.next += 1;
+            if sample.timestamp_ns >= frame_ns {
+                break;
+            }
+        }
+        Ok(())
+    }
+}
+
 /// The estimate of the filter's current state.
 fn estimate_of(
     filter: &Filter,
@@ -673,6 +712,23 @@ fn pair_up(
     (landmarks, matches)
 }
 
+/// The stereo motion of the matches of [`pair_up`], RANSAC drawn from a
+/// seed of the frame's time so that runs repeat.
+fn check_motion(
+    matches: &[(usize, Match)],
+    iterations: usize,
+    threshold_normalised: f64,
+    timestamp_ns: i64,
+) -> Option<MotionEstimate> {
+    let matches: Vec<Match> = matches.iter().map(|(_, m)| *m).collect();
+    estimate_motion(
+        &matches,
+        iterations,
+        threshold_normalised,
+        timestamp_ns as u64,
+    )
+}
+
 /// The IMU sample at `t_ns` between `a` and `b`, linearly interpolated.
 fn interpolate(a: &ImuSample, b: &ImuSample, t_ns: i64) -> ImuSample {
     let s = ((t_ns - a.timestamp_ns) as f64 / (b.timestamp_ns - a.timestamp_ns).max(1) as f64)
@@ -702,6 +758,13 @@ fn resample_from(samples: &[ImuSample], t_ns: i64) -> Vec<ImuSample> {
     std::iter::once(first)
         .chain(samples[after..].iter().copied())
         .collect()
+}
+
+/// The left camera's `cam_now_from_cam_previous`, the tracker's prediction,
+/// for an IMU rotation `imu_previous_from_imu_now`.
+fn camera_rotation(camera_from_imu: &SE3, imu_previous_from_imu_now: &SO3) -> SO3 {
+    let r = camera_from_imu.rotation;
+    r * imu_previous_from_imu_now.inverse() * r.inverse()
 }
 
 /// The IMU rotation `imu0_from_imu1` the gyro integrates from `t0` to `t1`
