@@ -5,6 +5,12 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 
+use burn::tensor::Device;
+use muse_estimator::muse::inputs::{batch, fit_normalisation};
+use muse_estimator::muse::model::{Modalities, MuseConfig, MuseMode, TokenLayout};
+use muse_estimator::muse::synthetic::mis_scaled_flight;
+use muse_estimator::muse::train::{TrainOptions, Trainer, windows_of};
+use muse_estimator::muse::window::{WINDOW_FRAMES, Window};
 use muse_estimator::vio::odometry::{ImuFeed, Vio, VioParams};
 use muse_scenarios::generate::generate;
 use muse_scenarios::runner::vio_calibration;
@@ -136,6 +142,79 @@ pub fn bench_vio(scenario: &Scenario, repeats: usize) -> Result<()> {
         scenario.camera.rate_hz,
         frames as f64 / wall,
         1e3 * wall / frames as f64
+    );
+    Ok(())
+}
+
+/// Windows of synthetic mis-scaled flights (no rendering needed), and the
+/// paper-sized model for them.
+fn synthetic_windows(count: usize) -> (Vec<Window>, MuseConfig) {
+    let flight = mis_scaled_flight("bench", WINDOW_FRAMES + count, 0.05, 0.002, 1);
+    let windows = windows_of(&[&flight], WINDOW_FRAMES, 1);
+    let config = MuseConfig::paper(
+        MuseMode::NonZeroMean,
+        TokenLayout::Concatenated,
+        Modalities::ALL,
+        fit_normalisation(&windows),
+    );
+    (windows, config)
+}
+
+/// Times MUSE training steps (forward, backward, both AdamW updates) at the
+/// paper's sizes: `batch` windows of T = 100 frames, 300 tokens, on every
+/// core rayon sees; prints the median step.
+pub fn bench_train_step(batch: usize, steps: usize) -> Result<()> {
+    let (windows, config) = synthetic_windows(batch);
+    let refs: Vec<&Window> = windows.iter().take(batch).collect();
+    let mut trainer = Trainer::new(config, TrainOptions::default(), &Device::flex().autodiff());
+    trainer
+        .step(&refs)
+        .map_err(|(term, value)| anyhow::anyhow!("{term} is {value} in the warm-up step"))?;
+    let mut wall_s = Vec::new();
+    for _ in 0..steps.max(1) {
+        let started = Instant::now();
+        trainer
+            .step(&refs)
+            .map_err(|(term, value)| anyhow::anyhow!("{term} is {value}"))?;
+        wall_s.push(started.elapsed().as_secs_f64());
+    }
+    println!(
+        "muse train step (batch {batch}, {} tokens, width 128, 4 blocks, {} rayon threads, median of {}): {:.3} s",
+        3 * WINDOW_FRAMES,
+        rayon::current_num_threads(),
+        wall_s.len(),
+        median(wall_s)
+    );
+    Ok(())
+}
+
+/// Times MUSE inference on one core: one window at batch 1, and the
+/// streaming update per frame; prints medians.
+pub fn bench_inference(repeats: usize) -> Result<()> {
+    let (windows, config) = synthetic_windows(1);
+    let device = Device::flex();
+    let model = config.init(&device);
+    let one_thread = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .context("a one-thread pool for the benchmark")?;
+    let wall_s: Vec<f64> = one_thread.install(|| {
+        let input = batch(&[&windows[0]], &config.normalisation, &device).input;
+        model.forward(&input);
+        (0..repeats.max(1))
+            .map(|_| {
+                let started = Instant::now();
+                let output = model.forward(&input);
+                let _ = output.ldl.into_data();
+                started.elapsed().as_secs_f64()
+            })
+            .collect()
+    });
+    println!(
+        "muse inference, one window of {} frames at batch 1, one thread, median of {}: {:.2} ms",
+        WINDOW_FRAMES,
+        wall_s.len(),
+        1e3 * median(wall_s)
     );
     Ok(())
 }

@@ -1,6 +1,7 @@
 //! `muse`: the command line of the MUSE harness.
 
 mod bench;
+mod learning;
 mod odometry;
 
 use std::path::{Path, PathBuf};
@@ -39,6 +40,10 @@ enum Command {
     /// Judge an estimated trajectory against a reference: ATE, RPE and,
     /// with covariances, NEES.
     Evaluate(odometry::EvaluateArgs),
+    /// Build a MUSE training dataset from run folders: the VIO over each
+    /// run, frame records with ground truth, image statistics, IMU slots
+    /// and fault flags, written as safetensors files and a JSON manifest.
+    Dataset(learning::DatasetArgs),
     /// Measure speed (figures for the README).
     Bench {
         #[command(subcommand)]
@@ -135,6 +140,22 @@ enum BenchTarget {
         #[arg(long, default_value_t = 3)]
         repeats: usize,
     },
+    /// Seconds per MUSE training step at the paper's sizes (T = 100
+    /// frames, 300 tokens, 4 Mamba blocks of width 128).
+    Train {
+        /// Windows per batch.
+        #[arg(long, default_value_t = 32)]
+        batch: usize,
+        /// Timed steps (after one warm-up); the median is reported.
+        #[arg(long, default_value_t = 5)]
+        steps: usize,
+    },
+    /// MUSE inference on one core: one window, and the streaming update.
+    Inference {
+        /// Runs; the median is reported.
+        #[arg(long, default_value_t = 50)]
+        repeats: usize,
+    },
 }
 
 /// Reads a scenario given as a file path or a built-in name.
@@ -221,6 +242,7 @@ fn main() -> ExitCode {
         Command::Render(args) => run_render(args),
         Command::Vio(args) => odometry::run_vio_command(args),
         Command::Evaluate(args) => odometry::run_evaluate_command(args),
+        Command::Dataset(args) => learning::run_dataset_command(args),
         Command::Bench { target } => match target {
             BenchTarget::Generate { scenario, repeats } => scenario
                 .load()
@@ -229,6 +251,8 @@ fn main() -> ExitCode {
             BenchTarget::Vio { scenario, repeats } => {
                 scenario.load().and_then(|s| bench::bench_vio(&s, *repeats))
             }
+            BenchTarget::Train { batch, steps } => bench::bench_train_step(*batch, *steps),
+            BenchTarget::Inference { repeats } => bench::bench_inference(*repeats),
         },
     };
     match result {

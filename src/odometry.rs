@@ -59,7 +59,7 @@ pub struct EvaluateArgs {
 }
 
 /// Reads the VIO settings, or the defaults.
-fn load_params(path: Option<&Path>) -> Result<VioParams> {
+pub(crate) fn load_params(path: Option<&Path>) -> Result<VioParams> {
     let Some(path) = path else {
         return Ok(VioParams::default());
     };

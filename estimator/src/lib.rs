@@ -17,4 +17,5 @@ pub mod formats;
 pub mod inertial;
 pub mod lie;
 pub mod metrics;
+pub mod muse;
 pub mod vio;

@@ -7,8 +7,12 @@
 //!   covariance, and the chi-square distribution it is judged against.
 //! - [`trajectory`]: trajectory accuracy as evo computes it: time
 //!   association, Umeyama alignment, APE (ATE) and RPE.
+//! - [`uncertainty`]: the MUSE paper's scores of a predicted Gaussian over
+//!   pose errors on overlapping chunks (corrected RMSE, GEO, LL, NEES,
+//!   sigma coverage, ENCE) and its empirical-covariance baseline.
 
 pub mod allan;
 pub mod evaluation;
 pub mod nees;
 pub mod trajectory;
+pub mod uncertainty;

@@ -113,7 +113,12 @@ pub fn nees(error: &Vector6<f64>, covariance: &Matrix6<f64>) -> Result<f64, Cova
     Ok(whitened.norm_squared())
 }
 
-fn factorise(covariance: &Matrix6<f64>) -> Result<Cholesky<f64, nalgebra::U6>, CovarianceProblem> {
+/// The Cholesky factorisation of a covariance, refused with the reason when
+/// an entry is not finite, it is not symmetric to [`SYMMETRY_TOLERANCE`], or
+/// it is not positive definite.
+pub(crate) fn factorise(
+    covariance: &Matrix6<f64>,
+) -> Result<Cholesky<f64, nalgebra::U6>, CovarianceProblem> {
     let mut largest = 0.0f64;
     for ((row, column), value) in covariance
         .iter()

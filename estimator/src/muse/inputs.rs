@@ -1,0 +1,163 @@
+//! From windows to network tensors: the training set's normalisation, and
+//! batches of normalised inputs and targets.
+
+use burn::tensor::{Device, Tensor, TensorData};
+use nalgebra::{Matrix6, Vector6};
+
+use super::flight::IMAGE_STATISTICS_DIM;
+use super::model::{MuseInput, Normalisation};
+use super::window::{IMU_FEATURE_DIM, ODOMETRY_FEATURE_DIM, Window};
+
+/// Deviation below which a feature counts as constant (its deviation is then
+/// taken as 1, so that it is only centred).
+const CONSTANT_FEATURE_STD: f64 = 1e-6;
+
+/// Added to the diagonal of the normalised error covariance (whose diagonal
+/// is 1) before inverting it into the L_geo precision: shrinkage that keeps
+/// `P` below 20 in any direction when two components are (nearly) collinear
+/// or one never varies.
+const PRECISION_SHRINKAGE: f64 = 0.05;
+
+/// Smallest error scale, m or rad.
+const TARGET_SCALE_FLOOR: f64 = 1e-6;
+
+/// Mean and deviation of each column of row-major `rows` of `dim` values.
+fn column_moments<'a>(rows: impl Iterator<Item = &'a [f32]>, dim: usize) -> (Vec<f32>, Vec<f32>) {
+    let mut sum = vec![0.0f64; dim];
+    let mut sum_sq = vec![0.0f64; dim];
+    let mut count = 0usize;
+    for row in rows {
+        for (k, &value) in row.iter().enumerate() {
+            sum[k] += f64::from(value);
+            sum_sq[k] += f64::from(value) * f64::from(value);
+        }
+        count += 1;
+    }
+    let n = count.max(1) as f64;
+    let mean: Vec<f64> = sum.iter().map(|s| s / n).collect();
+    let std = sum_sq
+        .iter()
+        .zip(&mean)
+        .map(|(sq, m)| {
+            let sd = (sq / n - m * m).max(0.0).sqrt();
+            if sd < CONSTANT_FEATURE_STD { 1.0 } else { sd }
+        })
+        .collect::<Vec<f64>>();
+    (
+        mean.iter().map(|&m| m as f32).collect(),
+        std.iter().map(|&s| s as f32).collect(),
+    )
+}
+
+/// The normalisation of a training set: feature moments over every frame of
+/// `windows`; the error scale and the L_geo precision over every frame but
+/// the anchors (whose error is zero by construction).
+///
+/// # Panics
+/// When `windows` is empty (the trainer checks first).
+pub fn fit_normalisation(windows: &[Window]) -> Normalisation {
+    assert!(
+        !windows.is_empty(),
+        "normalisation needs at least one window"
+    );
+    let rows = |dim: usize, pick: fn(&Window) -> &[f32]| {
+        let chunks: Vec<&[f32]> = windows
+            .iter()
+            .flat_map(|w| pick(w).chunks_exact(dim))
+            .collect();
+        column_moments(chunks.into_iter(), dim)
+    };
+    let (image_mean, image_std) = rows(IMAGE_STATISTICS_DIM, |w| &w.image);
+    let (imu_mean, imu_std) = rows(IMU_FEATURE_DIM, |w| &w.imu);
+    let (odometry_mean, odometry_std) = rows(ODOMETRY_FEATURE_DIM, |w| &w.odometry);
+    let errors: Vec<Vector6<f64>> = windows
+        .iter()
+        .flat_map(|w| w.errors.iter().skip(1).copied())
+        .collect();
+    let n = errors.len().max(1) as f64;
+    let second_moment = errors
+        .iter()
+        .fold(Matrix6::zeros(), |acc, e| acc + e * e.transpose())
+        / n;
+    let target_scale: [f64; 6] =
+        std::array::from_fn(|k| second_moment[(k, k)].sqrt().max(TARGET_SCALE_FLOOR));
+    let scale = Matrix6::from_diagonal(&Vector6::from(target_scale));
+    let scale_inverse = scale.try_inverse().unwrap_or_else(Matrix6::identity);
+    let normalised =
+        scale_inverse * second_moment * scale_inverse + Matrix6::identity() * PRECISION_SHRINKAGE;
+    let precision = normalised.try_inverse().unwrap_or_else(Matrix6::identity);
+    Normalisation {
+        image_mean,
+        image_std,
+        imu_mean,
+        imu_std,
+        odometry_mean,
+        odometry_std,
+        target_scale,
+        precision: precision.transpose().as_slice().to_vec(),
+    }
+}
+
+/// `(x - mean) / std` of each row of `values`, appended to `out`.
+fn standardise(values: &[f32], mean: &[f32], std: &[f32], out: &mut Vec<f32>) {
+    for row in values.chunks_exact(mean.len()) {
+        out.extend(row.iter().zip(mean).zip(std).map(|((x, m), s)| (x - m) / s));
+    }
+}
+
+/// A batch ready for the network: inputs and the normalised targets.
+#[derive(Debug, Clone)]
+pub struct Batch {
+    /// Normalised inputs.
+    pub input: MuseInput,
+    /// `xi / target_scale`, `[batch, frames, 6]`.
+    pub target: Tensor<3>,
+}
+
+/// The network input of `windows` (all of one length) on `device`.
+///
+/// # Panics
+/// When `windows` is empty or the windows' lengths differ.
+pub fn batch(windows: &[&Window], normalisation: &Normalisation, device: &Device) -> Batch {
+    let frames = windows[0].len();
+    assert!(
+        windows.iter().all(|w| w.len() == frames),
+        "windows of a batch must have one length"
+    );
+    let count = windows.len();
+    let n = &normalisation;
+    let mut image = Vec::with_capacity(count * frames * IMAGE_STATISTICS_DIM);
+    let mut imu = Vec::with_capacity(count * frames * IMU_FEATURE_DIM);
+    let mut odometry = Vec::with_capacity(count * frames * ODOMETRY_FEATURE_DIM);
+    let mut target = Vec::with_capacity(count * frames * 6);
+    for window in windows {
+        standardise(&window.image, &n.image_mean, &n.image_std, &mut image);
+        standardise(&window.imu, &n.imu_mean, &n.imu_std, &mut imu);
+        standardise(
+            &window.odometry,
+            &n.odometry_mean,
+            &n.odometry_std,
+            &mut odometry,
+        );
+        for error in &window.errors {
+            target.extend((0..6).map(|k| (error[k] / n.target_scale[k]) as f32));
+        }
+    }
+    let tensor = |values: Vec<f32>, dim: usize| {
+        Tensor::<3>::from_data(TensorData::new(values, [count, frames, dim]), device)
+    };
+    Batch {
+        input: MuseInput {
+            image: tensor(image, IMAGE_STATISTICS_DIM),
+            imu: tensor(imu, IMU_FEATURE_DIM),
+            odometry: tensor(odometry, ODOMETRY_FEATURE_DIM),
+        },
+        target: tensor(target, 6),
+    }
+}
+
+/// The L_geo precision of `normalisation` as a `[6, 6]` tensor.
+pub fn precision_tensor(normalisation: &Normalisation, device: &Device) -> Tensor<2> {
+    let values: Vec<f32> = normalisation.precision.iter().map(|&v| v as f32).collect();
+    Tensor::from_data(TensorData::new(values, [6, 6]), device)
+}

@@ -1,0 +1,30 @@
+//! The MUSE estimator (Multimodal Uncertainty and State Estimation): a
+//! learned, non-zero-mean Gaussian over each SE(3) pose error of a VIO, from
+//! images, IMU and the VIO's own output.
+//!
+//! - [`flight`]: one flight as frame-aligned records (VIO pose and
+//!   covariance, ground truth, per-frame sensor features), loaded from a
+//!   run folder by running the VIO over it.
+//! - [`image_statistics`]: the hand-built per-frame image and track
+//!   statistics (the cheap image encoder kept as an ablation).
+//! - [`dataset`]: flights on disk as safetensors files and a JSON manifest
+//!   (`muse dataset`), readable from Python.
+//! - [`window`]: 100-frame windows cut from a flight, both trajectories
+//!   re-anchored at the window start, and the error `xi = log(T_gt T_hat^-1)`.
+//!
+//! Error convention (paper eq. 1-3): `T_err = T_gt * T_hat^-1`,
+//! `xi = log(T_err) = [rho; phi]` (m, rad), a left perturbation in the
+//! VIO's world frame; the corrected pose is `T' = exp(mu) * T_hat`.
+
+pub mod dataset;
+pub mod flight;
+pub mod image_statistics;
+pub mod inputs;
+pub mod ldl;
+pub mod loss;
+pub mod mamba;
+pub mod model;
+pub mod scan;
+pub mod synthetic;
+pub mod train;
+pub mod window;

@@ -1,0 +1,342 @@
+//! The MUSE network (paper section III-C to III-E): one encoder per input
+//! stream, each projected to the Mamba width; the streams' tokens joined
+//! along the sequence; four causal Mamba blocks; two per-frame decoders (mean
+//! and LDL covariance) read at each frame's odometry token; a skip
+//! connection from the raw VIO motion into the mean.
+//!
+//! Token layouts ([`TokenLayout`]): the paper's `Concatenated` puts all
+//! image tokens first, then all IMU tokens, then all odometry tokens
+//! (`3T` tokens); the causal Mamba has then seen every frame's images and
+//! IMU when it reaches the odometry tokens, where the outputs are read.
+//! `Interleaved` orders the tokens frame by frame (image, IMU, odometry),
+//! so that frame `i`'s output depends on frames `<= i` only and the model
+//! can run as a stream.
+//!
+//! The network works in normalised units: inputs are standardised with the
+//! training set's mean and deviation, and the error `xi` is divided by the
+//! training set's per-component deviation `target_scale`; [`Normalisation`]
+//! carries both, and [`MuseOutput`] converts back.
+
+use burn::module::Module;
+use burn::nn::{Initializer, Linear, LinearConfig};
+use burn::tensor::activation::gelu;
+use burn::tensor::{Device, Tensor, s};
+use serde::{Deserialize, Serialize};
+
+use super::flight::IMAGE_STATISTICS_DIM;
+use super::ldl::LDL_DIM;
+use super::mamba::{Mamba, MambaConfig};
+use super::window::{IMU_FEATURE_DIM, ODOMETRY_FEATURE_DIM, SKIP_FEATURE_DIM};
+
+/// What the network predicts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MuseMode {
+    /// Mean and covariance of `xi`: corrects the VIO and says how sure it is.
+    NonZeroMean,
+    /// Covariance only, the mean fixed at zero (for an accurate VIO).
+    ZeroMean,
+}
+
+/// How the three streams' tokens are ordered (module doc).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TokenLayout {
+    /// All image tokens, then all IMU tokens, then all odometry tokens.
+    Concatenated,
+    /// Image, IMU and odometry token of frame 0, then of frame 1, ...
+    Interleaved,
+}
+
+/// Which input streams the network sees (the paper's ablation).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Modalities {
+    /// Image tokens.
+    pub camera: bool,
+    /// IMU tokens.
+    pub imu: bool,
+    /// Odometry tokens (and the skip connection).
+    pub odometry: bool,
+}
+
+impl Modalities {
+    /// All three streams.
+    pub const ALL: Self = Self {
+        camera: true,
+        imu: true,
+        odometry: true,
+    };
+
+    /// The streams in token order, as `(stream, enabled)`.
+    fn enabled(&self) -> impl Iterator<Item = Stream> + '_ {
+        [
+            (Stream::Camera, self.camera),
+            (Stream::Imu, self.imu),
+            (Stream::Odometry, self.odometry),
+        ]
+        .into_iter()
+        .filter_map(|(stream, on)| on.then_some(stream))
+    }
+
+    /// Number of enabled streams.
+    pub fn count(&self) -> usize {
+        self.enabled().count()
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Stream {
+    Camera,
+    Imu,
+    Odometry,
+}
+
+/// Mean and standard deviation of each input feature and the scale of each
+/// error component, from the training set; stored with the model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Normalisation {
+    /// Image-statistics mean and deviation, [`IMAGE_STATISTICS_DIM`] each.
+    pub image_mean: Vec<f32>,
+    /// See `image_mean`.
+    pub image_std: Vec<f32>,
+    /// IMU feature mean and deviation, [`IMU_FEATURE_DIM`] each.
+    pub imu_mean: Vec<f32>,
+    /// See `imu_mean`.
+    pub imu_std: Vec<f32>,
+    /// Odometry feature mean and deviation, [`ODOMETRY_FEATURE_DIM`] each.
+    pub odometry_mean: Vec<f32>,
+    /// See `odometry_mean`.
+    pub odometry_std: Vec<f32>,
+    /// Deviation of each component of `xi` (m for rho, rad for phi); the
+    /// network's mean and covariance are in units of it.
+    pub target_scale: [f64; 6],
+    /// The L_geo weighting `P` (DPC-Net): the inverse covariance of the
+    /// normalised training errors, row-major 6x6.
+    pub precision: Vec<f64>,
+}
+
+/// The network's sizes and switches, saved beside its weights.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MuseConfig {
+    /// Mean and covariance, or covariance only.
+    pub mode: MuseMode,
+    /// Token order.
+    pub layout: TokenLayout,
+    /// Streams seen.
+    pub modalities: Modalities,
+    /// Image encoder output width (`d_image`, 256 in the paper).
+    pub image_dim: usize,
+    /// IMU encoder output width (`d_imu`, 128).
+    pub imu_dim: usize,
+    /// Odometry encoder output width (`d_odom`, 128).
+    pub odometry_dim: usize,
+    /// The Mamba stack.
+    pub mamba: MambaConfig,
+    /// Input and target scaling from the training set.
+    pub normalisation: Normalisation,
+}
+
+impl MuseConfig {
+    /// The paper's sizes: `d_image = 256`, `d_imu = 128`, `d_odom = 128`, a
+    /// Mamba of width 128 with `N = 4` blocks.
+    pub fn paper(
+        mode: MuseMode,
+        layout: TokenLayout,
+        modalities: Modalities,
+        normalisation: Normalisation,
+    ) -> Self {
+        Self {
+            mode,
+            layout,
+            modalities,
+            image_dim: 256,
+            imu_dim: 128,
+            odometry_dim: 128,
+            mamba: MambaConfig::paper(128),
+            normalisation,
+        }
+    }
+
+    /// A network with random encoders and Mamba and zero-initialised final
+    /// decoder layers and skip connection (paper III-F), so that it starts
+    /// at `mu = 0`, `Sigma = diag(target_scale^2)`.
+    pub fn init(&self, device: &Device) -> Muse {
+        let width = self.mamba.width;
+        let zero_mean = self.mode == MuseMode::ZeroMean;
+        Muse {
+            image: self
+                .modalities
+                .camera
+                .then(|| Encoder::new(IMAGE_STATISTICS_DIM, self.image_dim, width, device)),
+            imu: self
+                .modalities
+                .imu
+                .then(|| Encoder::new(IMU_FEATURE_DIM, self.imu_dim, width, device)),
+            odometry: self
+                .modalities
+                .odometry
+                .then(|| Encoder::new(ODOMETRY_FEATURE_DIM, self.odometry_dim, width, device)),
+            mamba: self.mamba.init(device),
+            mean_head: (!zero_mean).then(|| MeanHead::new(width, self.modalities.odometry, device)),
+            covariance_head: Decoder::new(width, width, LDL_DIM, device),
+            layout: self.layout,
+        }
+    }
+}
+
+/// `Linear -> GELU -> Linear`.
+#[derive(Module, Debug)]
+pub struct Decoder {
+    hidden: Linear,
+    output: Linear,
+}
+
+impl Decoder {
+    /// With the output layer zero-initialised.
+    fn new(input: usize, hidden: usize, output: usize, device: &Device) -> Self {
+        Self {
+            hidden: LinearConfig::new(input, hidden).init(device),
+            output: LinearConfig::new(hidden, output)
+                .with_initializer(Initializer::Zeros)
+                .init(device),
+        }
+    }
+
+    fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        self.output.forward(gelu(self.hidden.forward(x)))
+    }
+}
+
+/// A stream's encoder (one fully connected layer with GELU to the
+/// encoder width) and its projection MLP to the Mamba width.
+#[derive(Module, Debug)]
+pub struct Encoder {
+    encode: Linear,
+    project_hidden: Linear,
+    project_output: Linear,
+}
+
+impl Encoder {
+    fn new(input: usize, encoded: usize, width: usize, device: &Device) -> Self {
+        Self {
+            encode: LinearConfig::new(input, encoded).init(device),
+            project_hidden: LinearConfig::new(encoded, width).init(device),
+            project_output: LinearConfig::new(width, width).init(device),
+        }
+    }
+
+    /// `[batch, frames, input]` to tokens `[batch, frames, width]`.
+    fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        let encoded = gelu(self.encode.forward(x));
+        self.project_output
+            .forward(gelu(self.project_hidden.forward(encoded)))
+    }
+}
+
+/// The mean decoder and the skip connection from the raw VIO motion
+/// (a shallow 6-wide MLP, zero-initialised, added to the mean).
+#[derive(Module, Debug)]
+pub struct MeanHead {
+    decoder: Decoder,
+    skip: Option<Decoder>,
+}
+
+impl MeanHead {
+    fn new(width: usize, with_skip: bool, device: &Device) -> Self {
+        Self {
+            decoder: Decoder::new(width, width, 6, device),
+            skip: with_skip.then(|| Decoder::new(SKIP_FEATURE_DIM, SKIP_FEATURE_DIM, 6, device)),
+        }
+    }
+
+    fn forward(&self, features: Tensor<3>, odometry: &Tensor<3>) -> Tensor<3> {
+        let mean = self.decoder.forward(features);
+        match &self.skip {
+            Some(skip) => {
+                mean + skip.forward(odometry.clone().slice(s![.., .., 0..SKIP_FEATURE_DIM]))
+            }
+            None => mean,
+        }
+    }
+}
+
+/// A batch of windows, normalised: `[batch, frames, feature]` each.
+#[derive(Debug, Clone)]
+pub struct MuseInput {
+    /// Image statistics.
+    pub image: Tensor<3>,
+    /// IMU samples.
+    pub imu: Tensor<3>,
+    /// Odometry features (their first six feed the skip connection).
+    pub odometry: Tensor<3>,
+}
+
+/// The network's output per frame, in normalised units.
+#[derive(Debug, Clone)]
+pub struct MuseOutput {
+    /// Mean of the normalised `xi`, `[batch, frames, 6]` (zeros in
+    /// zero-mean mode).
+    pub mean: Tensor<3>,
+    /// LDL parameters of the normalised covariance, `[batch, frames, 21]`.
+    pub ldl: Tensor<3>,
+}
+
+/// The MUSE network.
+#[derive(Module, Debug)]
+pub struct Muse {
+    image: Option<Encoder>,
+    imu: Option<Encoder>,
+    odometry: Option<Encoder>,
+    mamba: Mamba,
+    /// The mean decoder and skip connection; `None` in zero-mean mode. Kept
+    /// apart so that it can have its own learning rate.
+    pub mean_head: Option<MeanHead>,
+    covariance_head: Decoder,
+    #[module(skip)]
+    layout: TokenLayout,
+}
+
+impl Muse {
+    /// Runs the network on a batch of windows.
+    pub fn forward(&self, input: &MuseInput) -> MuseOutput {
+        let [batch, frames, _] = input.odometry.dims();
+        let streams: Vec<Tensor<3>> = [
+            self.image.as_ref().map(|e| e.forward(input.image.clone())),
+            self.imu.as_ref().map(|e| e.forward(input.imu.clone())),
+            self.odometry
+                .as_ref()
+                .map(|e| e.forward(input.odometry.clone())),
+        ]
+        .into_iter()
+        .flatten()
+        .collect();
+        let count = streams.len();
+        let width = streams[0].dims()[2];
+        let tokens = match self.layout {
+            TokenLayout::Concatenated => Tensor::cat(streams, 1),
+            TokenLayout::Interleaved => {
+                Tensor::stack::<4>(streams, 2).reshape([batch, frames * count, width])
+            }
+        };
+        let hidden = self.mamba.forward(tokens);
+        // Each frame's output is read at its last token: the odometry token
+        // when odometry is on.
+        let per_frame = match self.layout {
+            TokenLayout::Concatenated => {
+                hidden.slice(s![.., (count - 1) * frames..count * frames, ..])
+            }
+            TokenLayout::Interleaved => hidden
+                .reshape([batch, frames, count, width])
+                .slice(s![.., .., count - 1..count, ..])
+                .reshape([batch, frames, width]),
+        };
+        let mean = match &self.mean_head {
+            Some(head) => head.forward(per_frame.clone(), &input.odometry),
+            None => Tensor::zeros([batch, frames, 6], &per_frame.device()),
+        };
+        MuseOutput {
+            mean,
+            ldl: self.covariance_head.forward(per_frame),
+        }
+    }
+}

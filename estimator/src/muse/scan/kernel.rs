@@ -1,0 +1,522 @@
+//! The selective scan of Mamba (Gu and Dao 2023, `selective_scan_ref` in
+//! state-spaces/mamba) as one CPU kernel with its analytic backward.
+//!
+//! For every batch element `b`, channel `d` and state `n`, with the
+//! discretisation of Mamba's reference implementation (zero-order hold on
+//! `A`, Euler on `B`):
+//!
+//! ```text
+//! dA[t,n]   = exp(delta[t,d] * A[d,n])
+//! h[t,d,n]  = dA[t,n] * h[t-1,d,n] + delta[t,d] * B[t,n] * u[t,d],  h[-1] = 0
+//! y[t,d]    = sum_n C[t,n] * h[t,d,n] + D[d] * u[t,d]
+//! ```
+//!
+//! Layout (row-major, `f32`): `u`, `delta`, `y`: `[batch, length, channels]`;
+//! `a`: `[channels, state]`; `b`, `c`: `[batch, length, state]` (shared by
+//! all channels, as in Mamba); `d`: `[channels]`.
+//!
+//! The forward keeps only the running state; the backward recomputes the
+//! states of one batch element at a time (`length x channels x state`
+//! floats), so nothing the size of the whole batch's states is stored
+//! between the passes. Batch elements run in parallel on rayon.
+
+use rayon::prelude::*;
+
+/// Sizes of one selective scan.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ScanShape {
+    /// Sequences in the batch.
+    pub batch: usize,
+    /// Time steps per sequence.
+    pub length: usize,
+    /// Channels (`d_inner` of the Mamba block).
+    pub channels: usize,
+    /// State size per channel (`d_state`).
+    pub state: usize,
+}
+
+impl ScanShape {
+    /// Elements of `u`, `delta` and `y`.
+    pub fn sequence_len(&self) -> usize {
+        self.batch * self.length * self.channels
+    }
+
+    /// Elements of `b` and `c`.
+    pub fn input_matrix_len(&self) -> usize {
+        self.batch * self.length * self.state
+    }
+
+    /// Elements of `a`.
+    pub fn state_matrix_len(&self) -> usize {
+        self.channels * self.state
+    }
+}
+
+/// The inputs of a scan, borrowed; layout in the module doc.
+#[derive(Debug, Clone, Copy)]
+pub struct ScanInputs<'a> {
+    /// Sizes.
+    pub shape: ScanShape,
+    /// Input sequence `u`.
+    pub u: &'a [f32],
+    /// Step sizes `delta` (after softplus; positive).
+    pub delta: &'a [f32],
+    /// State matrix `A` (negative for a stable scan).
+    pub a: &'a [f32],
+    /// Input matrix `B` per step.
+    pub b: &'a [f32],
+    /// Output matrix `C` per step.
+    pub c: &'a [f32],
+    /// Skip gain `D` per channel.
+    pub d: &'a [f32],
+}
+
+/// Gradients of a scalar loss with respect to each scan input, in the
+/// inputs' layouts.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScanGradients {
+    /// d loss / d u.
+    pub u: Vec<f32>,
+    /// d loss / d delta.
+    pub delta: Vec<f32>,
+    /// d loss / d A.
+    pub a: Vec<f32>,
+    /// d loss / d B.
+    pub b: Vec<f32>,
+    /// d loss / d C.
+    pub c: Vec<f32>,
+    /// d loss / d D.
+    pub d: Vec<f32>,
+}
+
+impl ScanInputs<'_> {
+    /// Panics unless every slice has the length its shape implies: a wrong
+    /// length is a programming error of the caller, never user input.
+    fn check(&self) {
+        let shape = self.shape;
+        let lengths = [
+            ("u", self.u.len(), shape.sequence_len()),
+            ("delta", self.delta.len(), shape.sequence_len()),
+            ("a", self.a.len(), shape.state_matrix_len()),
+            ("b", self.b.len(), shape.input_matrix_len()),
+            ("c", self.c.len(), shape.input_matrix_len()),
+            ("d", self.d.len(), shape.channels),
+        ];
+        for (name, actual, expected) in lengths {
+            assert_eq!(
+                actual, expected,
+                "selective scan: `{name}` has {actual} elements, its shape {shape:?} needs {expected}"
+            );
+        }
+    }
+
+    /// Slices of batch element `batch`: `(u, delta, b, c)`.
+    fn element(&self, batch: usize) -> (&[f32], &[f32], &[f32], &[f32]) {
+        let ScanShape {
+            length,
+            channels,
+            state,
+            ..
+        } = self.shape;
+        let sequence = batch * length * channels..(batch + 1) * length * channels;
+        let matrix = batch * length * state..(batch + 1) * length * state;
+        (
+            &self.u[sequence.clone()],
+            &self.delta[sequence],
+            &self.b[matrix.clone()],
+            &self.c[matrix],
+        )
+    }
+}
+
+/// `exp(x)` for `x <= 0`, accurate to a few f32 ulps, branch-free so that
+/// the state loop vectorises (the scan spends most of its time here):
+/// `x = k ln 2 + r` with `|r| <= ln 2 / 2`, `e^r` by its degree-6 Taylor
+/// polynomial (truncation below 1.2e-7 relative), `2^k` by the exponent
+/// bits. `k` is rounded by adding and subtracting `1.5 * 2^23`, which needs
+/// no rounding instruction (SSE2 has none). Inputs below -87 (results under
+/// f32's normal range) return `exp(-87)`, about 1.6e-38, which is zero for
+/// the scan.
+#[inline(always)]
+fn exp_nonpositive(x: f32) -> f32 {
+    const LN_2_HI: f32 = 0.693_145_75;
+    const LN_2_LO: f32 = 1.428_606_8e-6;
+    const ROUNDING: f32 = 12_582_912.0;
+    let x = x.clamp(-87.0, 0.0);
+    let shifted = x * std::f32::consts::LOG2_E + ROUNDING;
+    let k = shifted - ROUNDING;
+    let r = x - k * LN_2_HI - k * LN_2_LO;
+    let p = 1.0
+        + r * (1.0
+            + r * (0.5
+                + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
+    // `ROUNDING + k + 127` is an integer below 2^22 above `1.5 * 2^23`, so
+    // its low mantissa bits are `k + 127`, the biased exponent of `2^k`
+    // (a float-to-int cast would not vectorise: Rust's saturates).
+    let biased_exponent = (shifted + 127.0).to_bits().wrapping_sub(ROUNDING.to_bits());
+    let two_to_k = f32::from_bits(biased_exponent << 23);
+    p * two_to_k
+}
+
+/// Lanes of the partial sums over the state: sums are kept per lane and
+/// added at the end, so that the compiler can vectorise them (it may not
+/// reorder a single f32 sum).
+const LANES: usize = 8;
+
+/// `sum_n values(n)` over `0..len`, in [`LANES`] partial sums.
+#[inline(always)]
+fn lane_sum(len: usize, mut values: impl FnMut(usize) -> f32) -> f32 {
+    let mut lanes = [0.0f32; LANES];
+    let full = len - len % LANES;
+    for base in (0..full).step_by(LANES) {
+        for (lane, sum) in lanes.iter_mut().enumerate() {
+            *sum += values(base + lane);
+        }
+    }
+    let tail: f32 = (full..len).map(&mut values).sum();
+    lanes.iter().sum::<f32>() + tail
+}
+
+/// One step of the recurrence for one channel: updates `h` in place and
+/// returns `sum_n C[n] h[n]`.
+#[inline(always)]
+fn step_channel(h: &mut [f32], a: &[f32], b: &[f32], c: &[f32], delta: f32, u: f32) -> f32 {
+    let state = h.len();
+    let (a, b, c) = (&a[..state], &b[..state], &c[..state]);
+    for n in 0..state {
+        let decay = exp_nonpositive(delta * a[n]);
+        h[n] = decay * h[n] + delta * b[n] * u;
+    }
+    lane_sum(state, |n| c[n] * h[n])
+}
+
+/// Runs `$body` compiled for AVX2 and FMA when the CPU has them (checked at
+/// run time, so one binary runs on any x86-64), else for the baseline
+/// target: the vectorised state loops are 8 wide instead of 4.
+macro_rules! with_best_simd {
+    ($avx2:ident, $body:ident, ($($arg:ident: $ty:ty),*) -> $ret:ty) => {{
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn $avx2($($arg: $ty),*) -> $ret {
+            $body($($arg),*)
+        }
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU has AVX2 and FMA, checked just above.
+            return unsafe { $avx2($($arg),*) };
+        }
+        $body($($arg),*)
+    }};
+}
+
+/// Runs the scan of one batch element, writing `y` and, when `history` is
+/// given (`length x channels x state`), every state after its step.
+fn scan_element(inputs: &ScanInputs, batch: usize, y: &mut [f32], history: Option<&mut [f32]>) {
+    with_best_simd!(scan_element_avx2, scan_element_body, (inputs: &ScanInputs, batch: usize, y: &mut [f32], history: Option<&mut [f32]>) -> ())
+}
+
+#[inline(always)]
+fn scan_element_body(
+    inputs: &ScanInputs,
+    batch: usize,
+    y: &mut [f32],
+    mut history: Option<&mut [f32]>,
+) {
+    let ScanShape {
+        length,
+        channels,
+        state,
+        ..
+    } = inputs.shape;
+    let (u, delta, b, c) = inputs.element(batch);
+    let mut h = vec![0.0f32; channels * state];
+    for t in 0..length {
+        let b_t = &b[t * state..(t + 1) * state];
+        let c_t = &c[t * state..(t + 1) * state];
+        for channel in 0..channels {
+            let at = t * channels + channel;
+            let h_channel = &mut h[channel * state..(channel + 1) * state];
+            let a_channel = &inputs.a[channel * state..(channel + 1) * state];
+            y[at] = step_channel(h_channel, a_channel, b_t, c_t, delta[at], u[at])
+                + inputs.d[channel] * u[at];
+        }
+        if let Some(history) = history.as_deref_mut() {
+            history[t * channels * state..(t + 1) * channels * state].copy_from_slice(&h);
+        }
+    }
+}
+
+/// The scan's output `y`, `[batch, length, channels]`.
+///
+/// # Panics
+/// When a slice's length does not match `inputs.shape`.
+pub fn selective_scan(inputs: &ScanInputs) -> Vec<f32> {
+    inputs.check();
+    let ScanShape {
+        length, channels, ..
+    } = inputs.shape;
+    let mut y = vec![0.0f32; inputs.shape.sequence_len()];
+    if y.is_empty() {
+        return y;
+    }
+    y.par_chunks_mut(length * channels)
+        .enumerate()
+        .for_each(|(batch, y_batch)| scan_element(inputs, batch, y_batch, None));
+    y
+}
+
+/// The gradients of one batch element: `(u, delta, b, c)` slices written in
+/// place, `A` and `D` returned (they are summed over the batch).
+struct ElementGradients<'a> {
+    u: &'a mut [f32],
+    delta: &'a mut [f32],
+    b: &'a mut [f32],
+    c: &'a mut [f32],
+}
+
+/// Backward of one batch element by reverse-mode through the recurrence;
+/// returns its contributions to `dA` and `dD`.
+fn backward_element(
+    inputs: &ScanInputs,
+    batch: usize,
+    grad_y: &[f32],
+    grads: ElementGradients,
+) -> (Vec<f32>, Vec<f32>) {
+    with_best_simd!(backward_element_avx2, backward_element_body, (inputs: &ScanInputs, batch: usize, grad_y: &[f32], grads: ElementGradients) -> (Vec<f32>, Vec<f32>))
+}
+
+#[inline(always)]
+fn backward_element_body(
+    inputs: &ScanInputs,
+    batch: usize,
+    grad_y: &[f32],
+    grads: ElementGradients,
+) -> (Vec<f32>, Vec<f32>) {
+    let ScanShape {
+        length,
+        channels,
+        state,
+        ..
+    } = inputs.shape;
+    let (u, delta, b, c) = inputs.element(batch);
+    let mut history = vec![0.0f32; length * channels * state];
+    let mut y_scratch = vec![0.0f32; length * channels];
+    scan_element_body(inputs, batch, &mut y_scratch, Some(&mut history));
+
+    let mut grad_a = vec![0.0f32; channels * state];
+    let mut grad_d = vec![0.0f32; channels];
+    // d loss / d h[t, d, n], carried backwards through the decay.
+    let mut grad_h = vec![0.0f32; channels * state];
+    let zeros = vec![0.0f32; channels * state];
+    let mut carried = vec![0.0f32; state];
+    let mut decays = vec![0.0f32; state];
+    for t in (0..length).rev() {
+        let states = &history[t * channels * state..(t + 1) * channels * state];
+        let previous = if t > 0 {
+            &history[(t - 1) * channels * state..t * channels * state]
+        } else {
+            &zeros[..]
+        };
+        let b_t = &b[t * state..(t + 1) * state];
+        let c_t = &c[t * state..(t + 1) * state];
+        let grad_b_t = &mut grads.b[t * state..(t + 1) * state];
+        let grad_c_t = &mut grads.c[t * state..(t + 1) * state];
+        for (channel, grad_d_channel) in grad_d.iter_mut().enumerate() {
+            let at = t * channels + channel;
+            let (gy, x, dt) = (grad_y[at], u[at], delta[at]);
+            *grad_d_channel += gy * x;
+            let span = channel * state..(channel + 1) * state;
+            let (grad_delta, grad_u) = backward_channel(
+                [gy, dt, x],
+                [
+                    &inputs.a[span.clone()],
+                    &states[span.clone()],
+                    &previous[span.clone()],
+                    b_t,
+                    c_t,
+                ],
+                &mut grad_a[span.clone()],
+                &mut grad_h[span],
+                grad_b_t,
+                grad_c_t,
+                &mut carried,
+                &mut decays,
+            );
+            grads.delta[at] = grad_delta;
+            grads.u[at] = grad_u + gy * inputs.d[channel];
+        }
+    }
+    (grad_a, grad_d)
+}
+
+/// The backward of one channel at one step: accumulates `dA`, `dB`, `dC`,
+/// carries `dL/dh` one step back, and returns `(dL/d delta, dL/d u)`
+/// without the skip term. `[gy, dt, x]` are `dL/dy`, `delta` and `u` of the
+/// step; `[a, h, h_previous, b, c]` the channel's `A` row, its state after
+/// and before the step, and the step's `B`, `C`. `carried` and `decays` are
+/// scratch of `state` floats.
+///
+/// Every slice is a separate argument so that the compiler knows they do
+/// not overlap and vectorises the state loop.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn backward_channel(
+    [gy, dt, x]: [f32; 3],
+    [a, h, h_previous, b, c]: [&[f32]; 5],
+    grad_a: &mut [f32],
+    grad_h: &mut [f32],
+    grad_b: &mut [f32],
+    grad_c: &mut [f32],
+    carried: &mut [f32],
+    decays: &mut [f32],
+) -> (f32, f32) {
+    let state = grad_h.len();
+    let (a, h, h_previous, b, c) = (
+        &a[..state],
+        &h[..state],
+        &h_previous[..state],
+        &b[..state],
+        &c[..state],
+    );
+    let (grad_a, grad_b, grad_c) = (
+        &mut grad_a[..state],
+        &mut grad_b[..state],
+        &mut grad_c[..state],
+    );
+    let (carried, decays) = (&mut carried[..state], &mut decays[..state]);
+    for n in 0..state {
+        grad_c[n] += gy * h[n];
+        // dL/dh[t, n]: from later steps and from y[t].
+        let g = grad_h[n] + gy * c[n];
+        let decay = exp_nonpositive(dt * a[n]);
+        carried[n] = g;
+        decays[n] = decay;
+        grad_a[n] += g * h_previous[n] * decay * dt;
+        grad_b[n] += g * dt * x;
+        grad_h[n] = g * decay;
+    }
+    let grad_delta = lane_sum(state, |n| {
+        carried[n] * (h_previous[n] * decays[n] * a[n] + b[n] * x)
+    });
+    let grad_u = dt * lane_sum(state, |n| carried[n] * b[n]);
+    (grad_delta, grad_u)
+}
+
+/// Gradients of a loss with respect to every input, given `grad_y` =
+/// d loss / d y (`[batch, length, channels]`).
+///
+/// # Panics
+/// When a slice's length does not match `inputs.shape`.
+pub fn selective_scan_backward(inputs: &ScanInputs, grad_y: &[f32]) -> ScanGradients {
+    inputs.check();
+    let shape = inputs.shape;
+    assert_eq!(
+        grad_y.len(),
+        shape.sequence_len(),
+        "selective scan backward: grad_y has {} elements, {shape:?} needs {}",
+        grad_y.len(),
+        shape.sequence_len()
+    );
+    let sequence = shape.length * shape.channels;
+    let matrix = shape.length * shape.state;
+    let mut grad_u = vec![0.0f32; shape.sequence_len()];
+    let mut grad_delta = vec![0.0f32; shape.sequence_len()];
+    let mut grad_b = vec![0.0f32; shape.input_matrix_len()];
+    let mut grad_c = vec![0.0f32; shape.input_matrix_len()];
+    let mut grad_a = vec![0.0f32; shape.state_matrix_len()];
+    let mut grad_d = vec![0.0f32; shape.channels];
+    if shape.batch == 0 || sequence == 0 {
+        return ScanGradients {
+            u: grad_u,
+            delta: grad_delta,
+            a: grad_a,
+            b: grad_b,
+            c: grad_c,
+            d: grad_d,
+        };
+    }
+    let partials: Vec<(Vec<f32>, Vec<f32>)> = grad_u
+        .par_chunks_mut(sequence)
+        .zip(grad_delta.par_chunks_mut(sequence))
+        .zip(grad_b.par_chunks_mut(matrix.max(1)))
+        .zip(grad_c.par_chunks_mut(matrix.max(1)))
+        .enumerate()
+        .map(|(batch, (((u, delta), b), c))| {
+            let grad_y_batch = &grad_y[batch * sequence..(batch + 1) * sequence];
+            backward_element(
+                inputs,
+                batch,
+                grad_y_batch,
+                ElementGradients { u, delta, b, c },
+            )
+        })
+        .collect();
+    for (partial_a, partial_d) in partials {
+        grad_a
+            .iter_mut()
+            .zip(partial_a)
+            .for_each(|(total, part)| *total += part);
+        grad_d
+            .iter_mut()
+            .zip(partial_d)
+            .for_each(|(total, part)| *total += part);
+    }
+    ScanGradients {
+        u: grad_u,
+        delta: grad_delta,
+        a: grad_a,
+        b: grad_b,
+        c: grad_c,
+        d: grad_d,
+    }
+}
+
+/// The scan written as plainly as possible in `f64`, one `(batch, channel)`
+/// at a time with `std` `exp`: the reference the kernel is checked against.
+pub fn selective_scan_reference(inputs: &ScanInputs) -> Vec<f64> {
+    inputs.check();
+    let ScanShape {
+        batch,
+        length,
+        channels,
+        state,
+    } = inputs.shape;
+    let mut y = vec![0.0f64; inputs.shape.sequence_len()];
+    for bi in 0..batch {
+        for di in 0..channels {
+            let mut h = vec![0.0f64; state];
+            for t in 0..length {
+                let at = (bi * length + t) * channels + di;
+                let (x, dt) = (f64::from(inputs.u[at]), f64::from(inputs.delta[at]));
+                let mut out = f64::from(inputs.d[di]) * x;
+                for (n, h_n) in h.iter_mut().enumerate() {
+                    let bc = (bi * length + t) * state + n;
+                    let decay = (dt * f64::from(inputs.a[di * state + n])).exp();
+                    *h_n = decay * *h_n + dt * f64::from(inputs.b[bc]) * x;
+                    out += f64::from(inputs.c[bc]) * *h_n;
+                }
+                y[at] = out;
+            }
+        }
+    }
+    y
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fast_exp_matches_std_exp_over_the_scan_range() {
+        let mut worst = 0.0f64;
+        for i in 0..=200_000 {
+            let x = -80.0 * f64::from(i) / 200_000.0;
+            let fast = f64::from(exp_nonpositive(x as f32));
+            let exact = (x as f32 as f64).exp();
+            worst = worst.max((fast - exact).abs() / exact);
+        }
+        assert!(worst < 5e-7, "worst relative error {worst:e}");
+        assert_eq!(exp_nonpositive(0.0), 1.0);
+        assert!(exp_nonpositive(-1e6) < 1e-37);
+    }
+}

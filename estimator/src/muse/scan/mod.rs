@@ -1,0 +1,300 @@
+//! The selective scan as a burn operation: the hand-written CPU kernel of
+//! [`kernel`] for the forward and its analytic backward, hooked into burn's
+//! autodiff through a backend extension (Flex on the CPU; a GPU backend
+//! would need its own kernel behind a feature).
+//!
+//! A scan written with tensor ops slices one time step at a time, and each
+//! slice's backward writes a zero tensor the size of the whole sequence;
+//! that is what made a plain tensor-op Mamba 5-8 s a training step on two
+//! cores. One fused op avoids it.
+
+pub mod kernel;
+
+#[cfg(test)]
+mod tests;
+
+use burn::backend::autodiff::checkpoint::{base::Checkpointer, strategy::CheckpointStrategy};
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::flex::FlexTensor;
+use burn::backend::tensor::FloatTensor;
+use burn::backend::{
+    Autodiff, AutodiffBackend, Backend, Dispatch, ExtensionType, Flex, TensorMetadata,
+    backend_extension,
+};
+use burn::tensor::{Shape, Tensor, TensorData};
+
+use kernel::{ScanInputs, ScanShape};
+
+/// The six inputs of a scan as backend primitives (layouts in [`kernel`]).
+#[derive(ExtensionType)]
+pub struct ScanTensors<B: Backend> {
+    /// `u`, `[batch, length, channels]`.
+    pub u: FloatTensor<B>,
+    /// `delta`, `[batch, length, channels]`.
+    pub delta: FloatTensor<B>,
+    /// `A`, `[channels, state]`.
+    pub a: FloatTensor<B>,
+    /// `B`, `[batch, length, state]`.
+    pub b: FloatTensor<B>,
+    /// `C`, `[batch, length, state]`.
+    pub c: FloatTensor<B>,
+    /// `D`, `[channels]`.
+    pub d: FloatTensor<B>,
+}
+
+/// The gradients of a scan's inputs, same layouts as [`ScanTensors`].
+#[derive(ExtensionType)]
+pub struct ScanTensorGradients<B: Backend> {
+    /// d loss / d u.
+    pub u: FloatTensor<B>,
+    /// d loss / d delta.
+    pub delta: FloatTensor<B>,
+    /// d loss / d A.
+    pub a: FloatTensor<B>,
+    /// d loss / d B.
+    pub b: FloatTensor<B>,
+    /// d loss / d C.
+    pub c: FloatTensor<B>,
+    /// d loss / d D.
+    pub d: FloatTensor<B>,
+}
+
+/// A backend that can run the selective scan.
+#[backend_extension(Flex, Autodiff)]
+pub trait SelectiveScanBackend: Backend {
+    /// `y = scan(u, delta, A, B, C, D)`, `[batch, length, channels]`.
+    fn selective_scan(#[extension_type] inputs: ScanTensors<Self>) -> FloatTensor<Self>;
+
+    /// The gradients of every input given `grad_y` = d loss / d y.
+    fn selective_scan_backward(
+        #[extension_type] inputs: ScanTensors<Self>,
+        grad_y: FloatTensor<Self>,
+    ) -> ScanTensorGradients<Self>;
+}
+
+/// An `f32` Flex tensor's values in row-major order.
+///
+/// # Panics
+/// When the tensor is not `f32` (the MUSE network runs in f32).
+fn flex_values(tensor: &FlexTensor) -> Vec<f32> {
+    tensor
+        .clone()
+        .into_data()
+        .try_to_vec::<f32>()
+        .unwrap_or_else(|error| panic!("selective scan needs f32 tensors: {error:?}"))
+}
+
+fn flex_tensor(values: Vec<f32>, shape: Shape) -> FlexTensor {
+    FlexTensor::from_data(TensorData::new(values, shape))
+}
+
+/// The inputs' values and their shape, checked against each other.
+struct FlexScanInputs {
+    shape: ScanShape,
+    values: [Vec<f32>; 6],
+}
+
+impl FlexScanInputs {
+    fn new(inputs: &ScanTensors<Flex>) -> Self {
+        let [batch, length, channels] = inputs.u.shape().dims::<3>();
+        let [_, state] = inputs.a.shape().dims::<2>();
+        let shape = ScanShape {
+            batch,
+            length,
+            channels,
+            state,
+        };
+        let values = [
+            &inputs.u,
+            &inputs.delta,
+            &inputs.a,
+            &inputs.b,
+            &inputs.c,
+            &inputs.d,
+        ]
+        .map(flex_values);
+        Self { shape, values }
+    }
+
+    fn borrow(&self) -> ScanInputs<'_> {
+        let [u, delta, a, b, c, d] = &self.values;
+        ScanInputs {
+            shape: self.shape,
+            u,
+            delta,
+            a,
+            b,
+            c,
+            d,
+        }
+    }
+}
+
+impl SelectiveScanBackend for Flex {
+    fn selective_scan(inputs: ScanTensors<Self>) -> FloatTensor<Self> {
+        let shape = inputs.u.shape();
+        let values = FlexScanInputs::new(&inputs);
+        flex_tensor(kernel::selective_scan(&values.borrow()), shape)
+    }
+
+    fn selective_scan_backward(
+        inputs: ScanTensors<Self>,
+        grad_y: FloatTensor<Self>,
+    ) -> ScanTensorGradients<Self> {
+        let shapes = [
+            &inputs.u,
+            &inputs.delta,
+            &inputs.a,
+            &inputs.b,
+            &inputs.c,
+            &inputs.d,
+        ]
+        .map(TensorMetadata::shape);
+        let values = FlexScanInputs::new(&inputs);
+        let grads = kernel::selective_scan_backward(&values.borrow(), &flex_values(&grad_y));
+        let [u, delta, a, b, c, d] = shapes;
+        ScanTensorGradients {
+            u: flex_tensor(grads.u, u),
+            delta: flex_tensor(grads.delta, delta),
+            a: flex_tensor(grads.a, a),
+            b: flex_tensor(grads.b, b),
+            c: flex_tensor(grads.c, c),
+            d: flex_tensor(grads.d, d),
+        }
+    }
+}
+
+/// The backward step autodiff records for one scan.
+#[derive(Debug)]
+struct SelectiveScanStep;
+
+impl<B: Backend + SelectiveScanBackend> Backward<B, 6> for SelectiveScanStep {
+    type State = [FloatTensor<B>; 6];
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 6>,
+        grads: &mut Gradients,
+        _checkpointer: &mut Checkpointer,
+    ) {
+        let grad_y = grads.consume::<B>(&ops.node);
+        let [u, delta, a, b, c, d] = ops.state;
+        let inputs = ScanTensors {
+            u,
+            delta,
+            a,
+            b,
+            c,
+            d,
+        };
+        let g = B::selective_scan_backward(inputs, grad_y);
+        let input_grads = [g.u, g.delta, g.a, g.b, g.c, g.d];
+        for (parent, grad) in ops.parents.into_iter().zip(input_grads) {
+            if let Some(node) = parent {
+                grads.register::<B>(node.id, grad);
+            }
+        }
+    }
+}
+
+impl<B: Backend + SelectiveScanBackend, C: CheckpointStrategy> SelectiveScanBackend
+    for Autodiff<B, C>
+{
+    fn selective_scan(inputs: ScanTensors<Self>) -> FloatTensor<Self> {
+        let ScanTensors {
+            u,
+            delta,
+            a,
+            b,
+            c,
+            d,
+        } = inputs;
+        let nodes = [
+            u.node(),
+            delta.node(),
+            a.node(),
+            b.node(),
+            c.node(),
+            d.node(),
+        ];
+        let primitives = [u, delta, a, b, c, d].map(|tensor| tensor.into_primitive());
+        let run = |[u, delta, a, b, c, d]: [FloatTensor<B>; 6]| {
+            B::selective_scan(ScanTensors {
+                u,
+                delta,
+                a,
+                b,
+                c,
+                d,
+            })
+        };
+        match SelectiveScanStep
+            .prepare::<C>(nodes)
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(prep) => {
+                let output = run(primitives.clone());
+                prep.finish(primitives, output)
+            }
+            OpsKind::UnTracked(prep) => prep.finish(run(primitives)),
+        }
+    }
+
+    /// The gradients as constants: the backward itself is not
+    /// differentiated (no second-order training here).
+    fn selective_scan_backward(
+        inputs: ScanTensors<Self>,
+        grad_y: FloatTensor<Self>,
+    ) -> ScanTensorGradients<Self> {
+        let ScanTensors {
+            u,
+            delta,
+            a,
+            b,
+            c,
+            d,
+        } = inputs;
+        let inner = ScanTensors {
+            u: u.into_primitive(),
+            delta: delta.into_primitive(),
+            a: a.into_primitive(),
+            b: b.into_primitive(),
+            c: c.into_primitive(),
+            d: d.into_primitive(),
+        };
+        let g = B::selective_scan_backward(inner, grad_y.into_primitive());
+        ScanTensorGradients {
+            u: Self::from_inner(g.u),
+            delta: Self::from_inner(g.delta),
+            a: Self::from_inner(g.a),
+            b: Self::from_inner(g.b),
+            c: Self::from_inner(g.c),
+            d: Self::from_inner(g.d),
+        }
+    }
+}
+
+/// The selective scan on tensors: `u`, `delta`: `[batch, length, channels]`,
+/// `a`: `[channels, state]`, `b`, `c`: `[batch, length, state]`, `d`:
+/// `[channels]`; returns `y`, `[batch, length, channels]`. Differentiable in
+/// every input when the tensors are on an autodiff device.
+pub fn selective_scan(
+    u: Tensor<3>,
+    delta: Tensor<3>,
+    a: Tensor<2>,
+    b: Tensor<3>,
+    c: Tensor<3>,
+    d: Tensor<1>,
+) -> Tensor<3> {
+    let inputs = ScanTensors {
+        u: u.into_dispatch(),
+        delta: delta.into_dispatch(),
+        a: a.into_dispatch(),
+        b: b.into_dispatch(),
+        c: c.into_dispatch(),
+        d: d.into_dispatch(),
+    };
+    Tensor::from_dispatch(<Dispatch as SelectiveScanBackend>::selective_scan(inputs))
+}

@@ -1,0 +1,297 @@
+//! The scan kernel against a closed form, a plain `f64` reference, and burn
+//! autodiff of the same recurrence written with tensor ops.
+
+use burn::tensor::{Device, Tensor, TensorData, s};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::kernel::{
+    ScanInputs, ScanShape, selective_scan, selective_scan_backward, selective_scan_reference,
+};
+
+/// Random scan inputs in Mamba's ranges: `delta` in (1e-3, 0.5), `A` in
+/// (-8, -0.5) (`-exp(A_log)` with `A_log = log(1..16)`), `B`, `C`, `u`, `D`
+/// roughly unit.
+struct RandomScan {
+    shape: ScanShape,
+    values: [Vec<f32>; 6],
+}
+
+impl RandomScan {
+    fn new(shape: ScanShape, seed: u64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut draw = |len: usize, low: f32, high: f32| -> Vec<f32> {
+            (0..len).map(|_| rng.random_range(low..high)).collect()
+        };
+        let u = draw(shape.sequence_len(), -1.0, 1.0);
+        let delta = draw(shape.sequence_len(), 1e-3, 0.5);
+        let a = draw(shape.state_matrix_len(), -8.0, -0.5);
+        let b = draw(shape.input_matrix_len(), -1.0, 1.0);
+        let c = draw(shape.input_matrix_len(), -1.0, 1.0);
+        let d = draw(shape.channels, -1.0, 1.0);
+        Self {
+            shape,
+            values: [u, delta, a, b, c, d],
+        }
+    }
+
+    fn inputs(&self) -> ScanInputs<'_> {
+        let [u, delta, a, b, c, d] = &self.values;
+        ScanInputs {
+            shape: self.shape,
+            u,
+            delta,
+            a,
+            b,
+            c,
+            d,
+        }
+    }
+}
+
+const SHAPE: ScanShape = ScanShape {
+    batch: 3,
+    length: 37,
+    channels: 5,
+    state: 4,
+};
+
+#[test]
+fn constant_single_state_scan_matches_its_closed_form() {
+    // N = 1, constant delta, A, B, u: h_t = a h_{t-1} + k with a = exp(delta A),
+    // k = delta B u, so h_t = k (1 - a^(t+1)) / (1 - a); y_t = C h_t + D u.
+    let (length, delta, a, b, c, d, u) = (50, 0.1f32, -2.0f32, 0.7f32, 1.3f32, 0.4f32, 0.9f32);
+    let shape = ScanShape {
+        batch: 1,
+        length,
+        channels: 1,
+        state: 1,
+    };
+    let (us, deltas, bs, cs) = (
+        vec![u; length],
+        vec![delta; length],
+        vec![b; length],
+        vec![c; length],
+    );
+    let inputs = ScanInputs {
+        shape,
+        u: &us,
+        delta: &deltas,
+        a: &[a],
+        b: &bs,
+        c: &cs,
+        d: &[d],
+    };
+    let y = selective_scan(&inputs);
+    let decay = (f64::from(delta) * f64::from(a)).exp();
+    let gain = f64::from(delta) * f64::from(b) * f64::from(u);
+    for (t, &y_t) in y.iter().enumerate() {
+        let h = gain * (1.0 - decay.powi(t as i32 + 1)) / (1.0 - decay);
+        let expected = f64::from(c) * h + f64::from(d) * f64::from(u);
+        assert!(
+            (f64::from(y_t) - expected).abs() < 1e-6,
+            "t {t}: {y_t} vs {expected}"
+        );
+    }
+}
+
+#[test]
+fn kernel_matches_the_sequential_reference() {
+    let scan = RandomScan::new(SHAPE, 1);
+    let y = selective_scan(&scan.inputs());
+    let reference = selective_scan_reference(&scan.inputs());
+    assert_eq!(y.len(), SHAPE.sequence_len());
+    let worst = y
+        .iter()
+        .zip(&reference)
+        .map(|(k, r)| (f64::from(*k) - r).abs())
+        .fold(0.0, f64::max);
+    assert!(worst < 1e-5, "worst |kernel - reference| = {worst:e}");
+}
+
+#[test]
+fn changing_a_later_input_leaves_earlier_outputs_unchanged() {
+    let scan = RandomScan::new(SHAPE, 2);
+    let before = selective_scan(&scan.inputs());
+    let k = 20;
+    let mut changed = RandomScan {
+        shape: SHAPE,
+        values: scan.values.clone(),
+    };
+    for batch in 0..SHAPE.batch {
+        for channel in 0..SHAPE.channels {
+            let at = (batch * SHAPE.length + k) * SHAPE.channels + channel;
+            changed.values[0][at] += 5.0;
+            changed.values[1][at] *= 0.5;
+        }
+        for n in 0..SHAPE.state {
+            let at = (batch * SHAPE.length + k) * SHAPE.state + n;
+            changed.values[3][at] -= 2.0;
+            changed.values[4][at] += 3.0;
+        }
+    }
+    let after = selective_scan(&changed.inputs());
+    for batch in 0..SHAPE.batch {
+        for t in 0..SHAPE.length {
+            for channel in 0..SHAPE.channels {
+                let at = (batch * SHAPE.length + t) * SHAPE.channels + channel;
+                if t < k {
+                    assert_eq!(
+                        before[at], after[at],
+                        "output before the change moved at t {t}"
+                    );
+                } else if t == k {
+                    assert_ne!(before[at], after[at], "the changed step must change");
+                }
+            }
+        }
+    }
+}
+
+/// The scan with burn tensor ops, one time step at a time: slow, but burn's
+/// autodiff differentiates it without any hand-written derivative.
+fn tensor_op_scan(
+    u: Tensor<3>,
+    delta: Tensor<3>,
+    a: Tensor<2>,
+    b: Tensor<3>,
+    c: Tensor<3>,
+    d: Tensor<1>,
+) -> Tensor<3> {
+    let [batch, length, channels] = u.dims();
+    let state = a.dims()[1];
+    let a = a.unsqueeze_dim::<3>(0);
+    let mut h = Tensor::<3>::zeros([batch, channels, state], &u.device());
+    let mut outputs = Vec::with_capacity(length);
+    for t in 0..length {
+        let u_t = u
+            .clone()
+            .slice(s![.., t..t + 1, ..])
+            .reshape([batch, channels, 1]);
+        let delta_t = delta
+            .clone()
+            .slice(s![.., t..t + 1, ..])
+            .reshape([batch, channels, 1]);
+        let b_t = b.clone().slice(s![.., t..t + 1, ..]);
+        let c_t = c.clone().slice(s![.., t..t + 1, ..]);
+        let decay = (delta_t.clone() * a.clone()).exp();
+        h = decay * h + delta_t * b_t * u_t.clone();
+        let y_t = (h.clone() * c_t).sum_dim(2).reshape([batch, 1, channels]);
+        let skip = u_t.reshape([batch, 1, channels]) * d.clone().reshape([1, 1, channels]);
+        outputs.push(y_t + skip);
+    }
+    Tensor::cat(outputs, 1)
+}
+
+fn tensor<const D: usize>(values: &[f32], dims: [usize; D], device: &Device) -> Tensor<D> {
+    Tensor::from_data(TensorData::new(values.to_vec(), dims), device)
+}
+
+fn values<const D: usize>(tensor: Tensor<D>) -> Vec<f32> {
+    tensor.into_data().try_to_vec::<f32>().expect("f32 tensor")
+}
+
+/// Largest `|x - y| / max(|y|, floor)` over two gradient vectors.
+fn worst_relative(kernel: &[f32], autodiff: &[f32], floor: f32) -> f32 {
+    assert_eq!(kernel.len(), autodiff.len());
+    kernel
+        .iter()
+        .zip(autodiff)
+        .map(|(k, a)| (k - a).abs() / a.abs().max(floor))
+        .fold(0.0, f32::max)
+}
+
+#[test]
+fn kernel_gradients_match_autodiff_of_the_tensor_op_scan() {
+    let shape = ScanShape {
+        batch: 2,
+        length: 24,
+        channels: 3,
+        state: 4,
+    };
+    let scan = RandomScan::new(shape, 3);
+    let ScanShape {
+        batch,
+        length,
+        channels,
+        state,
+    } = shape;
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let weights: Vec<f32> = (0..shape.sequence_len())
+        .map(|_| rng.random_range(-1.0..1.0))
+        .collect();
+
+    let device = Device::flex().autodiff();
+    let [u, delta, a, b, c, d] = &scan.values;
+    let u_t = tensor(u, [batch, length, channels], &device).require_grad();
+    let delta_t = tensor(delta, [batch, length, channels], &device).require_grad();
+    let a_t = tensor(a, [channels, state], &device).require_grad();
+    let b_t = tensor(b, [batch, length, state], &device).require_grad();
+    let c_t = tensor(c, [batch, length, state], &device).require_grad();
+    let d_t = tensor(d, [channels], &device).require_grad();
+    let y = tensor_op_scan(
+        u_t.clone(),
+        delta_t.clone(),
+        a_t.clone(),
+        b_t.clone(),
+        c_t.clone(),
+        d_t.clone(),
+    );
+    let loss = (y * tensor(&weights, [batch, length, channels], &device)).sum();
+    let grads = loss.backward();
+
+    let kernel = selective_scan_backward(&scan.inputs(), &weights);
+    let pairs = [
+        ("u", kernel.u, values(u_t.grad(&grads).expect("grad u"))),
+        (
+            "delta",
+            kernel.delta,
+            values(delta_t.grad(&grads).expect("grad delta")),
+        ),
+        ("A", kernel.a, values(a_t.grad(&grads).expect("grad A"))),
+        ("B", kernel.b, values(b_t.grad(&grads).expect("grad B"))),
+        ("C", kernel.c, values(c_t.grad(&grads).expect("grad C"))),
+        ("D", kernel.d, values(d_t.grad(&grads).expect("grad D"))),
+    ];
+    for (name, from_kernel, from_autodiff) in pairs {
+        let worst = worst_relative(&from_kernel, &from_autodiff, 1e-2);
+        assert!(
+            worst < 1e-4,
+            "d loss / d {name}: worst relative difference {worst:e}"
+        );
+    }
+}
+
+#[test]
+fn burn_op_runs_the_kernel_forward_and_backward() {
+    let shape = ScanShape {
+        batch: 2,
+        length: 16,
+        channels: 3,
+        state: 2,
+    };
+    let scan = RandomScan::new(shape, 5);
+    let ScanShape {
+        batch,
+        length,
+        channels,
+        state,
+    } = shape;
+    let device = Device::flex().autodiff();
+    let [u, delta, a, b, c, d] = &scan.values;
+    let u_t = tensor(u, [batch, length, channels], &device).require_grad();
+    let a_t = tensor(a, [channels, state], &device).require_grad();
+    let y = super::selective_scan(
+        u_t.clone(),
+        tensor(delta, [batch, length, channels], &device),
+        a_t.clone(),
+        tensor(b, [batch, length, state], &device),
+        tensor(c, [batch, length, state], &device),
+        tensor(d, [channels], &device),
+    );
+    assert_eq!(values(y.clone()), selective_scan(&scan.inputs()));
+    let grads = y.sum().backward();
+    let expected = selective_scan_backward(&scan.inputs(), &vec![1.0; shape.sequence_len()]);
+    assert_eq!(values(u_t.grad(&grads).expect("grad u")), expected.u);
+    assert_eq!(values(a_t.grad(&grads).expect("grad A")), expected.a);
+}

@@ -1,0 +1,634 @@
+//! Training MUSE: flights split into training and validation by flight
+//! (never by window), windows cut every `window_stride` frames, AdamW with
+//! one learning rate for the mean decoder and skip connection and another
+//! for everything else (the paper's decoupled optimisation), gradient
+//! clipping, a checkpoint after every epoch, and resumption.
+//!
+//! A model directory holds `config.json` (the [`MuseConfig`]),
+//! `model.safetensors` (the weights with the best validation loss),
+//! `last.safetensors` plus `optimizer-mean.bin` / `optimizer-rest.bin`
+//! (where training stopped) and `training.json` (the [`TrainingState`]).
+//! Every file is written beside its final name and renamed into place, so a
+//! crash leaves the previous checkpoint whole.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use burn::grad_clipping::GradientClippingConfig;
+use burn::module::Module;
+use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
+use burn::store::{ModuleSnapshot, SafetensorsStore};
+use burn::tensor::{Bytes, Device, Tensor};
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use super::flight::FlightRecord;
+use super::inputs::{Batch, batch, fit_normalisation, precision_tensor};
+use super::loss::{Losses, losses};
+use super::model::{Modalities, Muse, MuseConfig, MuseMode, TokenLayout};
+use super::window::{WINDOW_FRAMES, Window, cut_window, window_starts};
+
+/// Errors of training and of loading a model directory.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    /// Fewer than two flights: nothing to validate on.
+    #[error(
+        "training needs at least two flights (one is held out for validation by flight), got {0}"
+    )]
+    TooFewFlights(usize),
+    /// No flight is long enough for one window.
+    #[error("no {kind} flight has {frames} frames for one window")]
+    NoWindows {
+        /// `training` or `validation`.
+        kind: &'static str,
+        /// Frames per window.
+        frames: usize,
+    },
+    /// A loss became NaN or infinite; the last checkpoint is kept.
+    #[error(
+        "the {term} loss is {value} at epoch {epoch}, batch {batch}; training stopped, the last good checkpoint is kept in {dir}"
+    )]
+    NonFinite {
+        /// Which term.
+        term: &'static str,
+        /// Its value.
+        value: f32,
+        /// Epoch (1-based).
+        epoch: usize,
+        /// Batch within the epoch (1-based).
+        batch: usize,
+        /// The model directory.
+        dir: PathBuf,
+    },
+    /// A file of the model directory could not be read or written.
+    #[error("{path}: {message}")]
+    File {
+        /// The file.
+        path: PathBuf,
+        /// What went wrong.
+        message: String,
+    },
+}
+
+fn file_error(path: &Path, error: impl std::fmt::Display) -> TrainError {
+    TrainError::File {
+        path: path.to_path_buf(),
+        message: error.to_string(),
+    }
+}
+
+/// What a model is: its switches (the sizes are the paper's).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ModelSpec {
+    /// Mean and covariance, or covariance only.
+    pub mode: MuseMode,
+    /// Token order.
+    pub layout: TokenLayout,
+    /// Streams seen.
+    pub modalities: Modalities,
+}
+
+/// How to train.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainOptions {
+    /// Passes over the training windows.
+    pub epochs: usize,
+    /// Windows per batch (the paper: 32 per GPU).
+    pub batch_size: usize,
+    /// Frames between the starts of successive training windows.
+    pub window_stride: usize,
+    /// Learning rate of the mean decoder and skip connection.
+    pub learning_rate_mean: f64,
+    /// Learning rate of everything else (encoders, Mamba, covariance decoder).
+    pub learning_rate_rest: f64,
+    /// AdamW's decoupled weight decay.
+    pub weight_decay: f32,
+    /// Largest gradient norm per parameter tensor before clipping.
+    pub gradient_clip_norm: f32,
+    /// Every `validation_every`-th flight (by name order) is held out.
+    pub validation_every: usize,
+    /// Seeds the weights and the batch order.
+    pub seed: u64,
+}
+
+impl Default for TrainOptions {
+    /// The defaults used for the shipped model. The paper's learning rates
+    /// (1e-6 mean, 1e-4 covariance, batch 128 for about an hour on four
+    /// GPUs) move the mean too slowly for a few hundred steps on a CPU; with
+    /// zero-initialised decoders 3e-4 for the mean and 1e-3 for the rest
+    /// train stably here.
+    fn default() -> Self {
+        Self {
+            epochs: 8,
+            batch_size: 32,
+            window_stride: 10,
+            learning_rate_mean: 3e-4,
+            learning_rate_rest: 1e-3,
+            weight_decay: 1e-4,
+            gradient_clip_norm: 1.0,
+            validation_every: 5,
+            seed: 0,
+        }
+    }
+}
+
+/// Loss of one epoch.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpochSummary {
+    /// Epoch, 1-based.
+    pub epoch: usize,
+    /// Mean total training loss over the epoch's batches.
+    pub training_loss: f64,
+    /// Total loss on the validation windows after the epoch.
+    pub validation_loss: f64,
+    /// Validation terms: L_geo, L_s, L_nll.
+    pub validation_terms: [f64; 3],
+}
+
+/// Where training stands; `training.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainingState {
+    /// The model's switches.
+    pub spec: ModelSpec,
+    /// The options training runs with.
+    pub options: TrainOptions,
+    /// Flights trained on.
+    pub training_flights: Vec<String>,
+    /// Flights held out.
+    pub validation_flights: Vec<String>,
+    /// Epochs done.
+    pub history: Vec<EpochSummary>,
+    /// Best validation loss so far (the epoch saved as `model.safetensors`).
+    pub best_validation_loss: f64,
+}
+
+/// Progress of a training run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum TrainProgress {
+    /// A batch finished: epoch (1-based), batch (1-based), batches per epoch, its loss.
+    Batch {
+        /// Epoch.
+        epoch: usize,
+        /// Batch.
+        batch: usize,
+        /// Batches per epoch.
+        batches: usize,
+        /// Total loss of the batch.
+        loss: f32,
+    },
+    /// An epoch finished, with its validation loss.
+    Epoch {
+        /// Epoch.
+        epoch: usize,
+        /// Validation loss.
+        validation_loss: f64,
+    },
+}
+
+/// Flights split by name: every `every`-th (1-based) is held out.
+pub fn split_flights(
+    flights: &[FlightRecord],
+    every: usize,
+) -> (Vec<&FlightRecord>, Vec<&FlightRecord>) {
+    let mut sorted: Vec<&FlightRecord> = flights.iter().collect();
+    sorted.sort_by(|a, b| a.name.cmp(&b.name));
+    let every = every.max(2);
+    let mut training = Vec::new();
+    let mut validation = Vec::new();
+    for (k, flight) in sorted.into_iter().enumerate() {
+        if (k + 1) % every == 0 {
+            validation.push(flight)
+        } else {
+            training.push(flight)
+        }
+    }
+    if validation.is_empty()
+        && let Some(last) = training.pop()
+    {
+        validation.push(last);
+    }
+    (training, validation)
+}
+
+/// Every window of `frames` frames of `flights`, `stride` apart.
+pub fn windows_of(flights: &[&FlightRecord], frames: usize, stride: usize) -> Vec<Window> {
+    flights
+        .iter()
+        .flat_map(|flight| {
+            window_starts(flight.frames.len(), frames, stride)
+                .into_iter()
+                .map(|start| cut_window(flight, start, frames))
+        })
+        .collect()
+}
+
+/// A model and its optimisers on an autodiff device.
+pub struct Trainer {
+    /// The model being trained.
+    pub model: Muse,
+    /// Its configuration.
+    pub config: MuseConfig,
+    optimizer_mean: ModuleOptimizer,
+    optimizer_rest: ModuleOptimizer,
+    options: TrainOptions,
+    precision: Tensor<2>,
+    device: Device,
+}
+
+impl Trainer {
+    /// A fresh model for `config`, seeded by `options.seed`, on `device`
+    /// (an autodiff device).
+    pub fn new(config: MuseConfig, options: TrainOptions, device: &Device) -> Self {
+        device.seed(options.seed);
+        let model = config.init(device);
+        Self::with_model(model, config, options, device)
+    }
+
+    fn with_model(model: Muse, config: MuseConfig, options: TrainOptions, device: &Device) -> Self {
+        let optimizer = || {
+            AdamWConfig::new()
+                .with_weight_decay(options.weight_decay)
+                .with_grad_clipping(Some(GradientClippingConfig::Norm(
+                    options.gradient_clip_norm,
+                )))
+                .init()
+        };
+        let precision = precision_tensor(&config.normalisation, device);
+        Self {
+            model,
+            config,
+            optimizer_mean: optimizer(),
+            optimizer_rest: optimizer(),
+            options,
+            precision,
+            device: device.clone(),
+        }
+    }
+
+    fn losses(&self, model: &Muse, batch: &Batch) -> Losses {
+        let output = model.forward(&batch.input);
+        losses(
+            output.mean,
+            output.ldl,
+            batch.target.clone(),
+            &self.precision,
+        )
+    }
+
+    /// One optimisation step on `windows`; returns the batch's loss terms
+    /// (L_geo, L_s, L_nll) and total, or the name of a non-finite term.
+    pub fn step(&mut self, windows: &[&Window]) -> Result<[f32; 4], (&'static str, f32)> {
+        let batch = batch(windows, &self.config.normalisation, &self.device);
+        let with_mean = self.config.mode == MuseMode::NonZeroMean;
+        let terms = self.losses(&self.model, &batch);
+        let total = terms.total(with_mean);
+        let values = [
+            scalar(&terms.geodesic),
+            scalar(&terms.smoothness),
+            scalar(&terms.nll),
+            scalar(&total),
+        ];
+        for (name, value) in ["L_geo", "L_s", "L_nll", "total"].into_iter().zip(values) {
+            if !value.is_finite() {
+                return Err((name, value));
+            }
+        }
+        let mut grads = total.backward();
+        let model = self.model.clone();
+        let model = match &model.mean_head {
+            Some(head) => {
+                let mean_grads = GradientsParams::from_module(&mut grads, head);
+                self.optimizer_mean
+                    .step(self.options.learning_rate_mean, model, mean_grads)
+            }
+            None => model,
+        };
+        let rest_grads = GradientsParams::from_grads(grads, &model);
+        self.model = self
+            .optimizer_rest
+            .step(self.options.learning_rate_rest, model, rest_grads);
+        Ok(values)
+    }
+
+    /// Mean loss terms (L_geo, L_s, L_nll, total) over `windows` without
+    /// training, batch by batch.
+    pub fn evaluate(&self, windows: &[Window]) -> [f64; 4] {
+        let model = self.model.valid();
+        let device = self.device.clone().inner();
+        let precision = precision_tensor(&self.config.normalisation, &device);
+        let with_mean = self.config.mode == MuseMode::NonZeroMean;
+        let mut sums = [0.0f64; 4];
+        let mut count = 0usize;
+        for chunk in windows.chunks(self.options.batch_size.max(1)) {
+            let refs: Vec<&Window> = chunk.iter().collect();
+            let batch = batch(&refs, &self.config.normalisation, &device);
+            let output = model.forward(&batch.input);
+            let terms = losses(output.mean, output.ldl, batch.target, &precision);
+            let total = terms.total(with_mean);
+            let values = [
+                scalar(&terms.geodesic),
+                scalar(&terms.smoothness),
+                scalar(&terms.nll),
+                scalar(&total),
+            ];
+            for (sum, value) in sums.iter_mut().zip(values) {
+                *sum += f64::from(value) * chunk.len() as f64;
+            }
+            count += chunk.len();
+        }
+        sums.map(|sum| sum / count.max(1) as f64)
+    }
+}
+
+fn scalar(tensor: &Tensor<1>) -> f32 {
+    tensor
+        .clone()
+        .into_data()
+        .try_to_vec::<f32>()
+        .map_or(f32::NAN, |values| values[0])
+}
+
+/// Paths of a model directory's files.
+#[derive(Debug, Clone)]
+pub struct ModelDir(PathBuf);
+
+impl ModelDir {
+    /// The directory.
+    pub fn new(dir: impl Into<PathBuf>) -> Self {
+        Self(dir.into())
+    }
+
+    /// `config.json`.
+    pub fn config(&self) -> PathBuf {
+        self.0.join("config.json")
+    }
+
+    /// `model.safetensors`: the best weights.
+    pub fn best_weights(&self) -> PathBuf {
+        self.0.join("model.safetensors")
+    }
+
+    /// `last.safetensors`: the weights where training stopped.
+    pub fn last_weights(&self) -> PathBuf {
+        self.0.join("last.safetensors")
+    }
+
+    /// `training.json`.
+    pub fn state(&self) -> PathBuf {
+        self.0.join("training.json")
+    }
+
+    fn optimizer(&self, part: &str) -> PathBuf {
+        self.0.join(format!("optimizer-{part}.bin"))
+    }
+
+    /// The directory itself.
+    pub fn path(&self) -> &Path {
+        &self.0
+    }
+}
+
+/// `path` with `.partial` appended: where a file is written before it is
+/// renamed into place.
+fn partial(path: &Path) -> PathBuf {
+    let mut name = path.as_os_str().to_owned();
+    name.push(".partial");
+    PathBuf::from(name)
+}
+
+fn commit(path: &Path) -> Result<(), TrainError> {
+    fs::rename(partial(path), path).map_err(|e| file_error(path, e))
+}
+
+fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), TrainError> {
+    let text = serde_json::to_string_pretty(value).map_err(|e| file_error(path, e))?;
+    fs::write(partial(path), text).map_err(|e| file_error(path, e))?;
+    commit(path)
+}
+
+fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T, TrainError> {
+    let text = fs::read_to_string(path).map_err(|e| file_error(path, e))?;
+    serde_json::from_str(&text).map_err(|e| file_error(path, e))
+}
+
+fn save_weights(model: &Muse, path: &Path) -> Result<(), TrainError> {
+    let mut store = SafetensorsStore::from_file(partial(path)).overwrite(true);
+    model
+        .save_into(&mut store)
+        .map_err(|e| file_error(path, format!("{e:?}")))?;
+    commit(path)
+}
+
+fn load_optimizer(optimizer: ModuleOptimizer, path: &Path) -> Result<ModuleOptimizer, TrainError> {
+    let bytes = fs::read(path).map_err(|e| file_error(path, e))?;
+    optimizer
+        .from_bytes(Bytes::from_bytes_vec(bytes))
+        .map_err(|e| file_error(path, format!("{e:?}")))
+}
+
+/// Loads `config.json` and the weights at `weights` onto `device`.
+pub fn load_model(
+    dir: &ModelDir,
+    weights: &Path,
+    device: &Device,
+) -> Result<(Muse, MuseConfig), TrainError> {
+    let config: MuseConfig = read_json(&dir.config())?;
+    let mut model = config.init(device);
+    let mut store = SafetensorsStore::from_file(weights);
+    let result = model
+        .load_from(&mut store)
+        .map_err(|e| file_error(weights, format!("{e:?}")))?;
+    if !result.missing.is_empty() {
+        return Err(file_error(
+            weights,
+            format!(
+                "missing tensors {:?} (a model of another configuration?)",
+                result.missing
+            ),
+        ));
+    }
+    Ok((model, config))
+}
+
+/// Trains a model on `flights` into `dir`, or continues the training found
+/// there when `resume` is set; returns the final state.
+pub fn train(
+    flights: &[FlightRecord],
+    spec: ModelSpec,
+    options: TrainOptions,
+    dir: &ModelDir,
+    resume: bool,
+    progress: &mut dyn FnMut(TrainProgress),
+) -> Result<TrainingState, TrainError> {
+    if flights.len() < 2 {
+        return Err(TrainError::TooFewFlights(flights.len()));
+    }
+    let (training_flights, validation_flights) = split_flights(flights, options.validation_every);
+    let training = windows_of(&training_flights, WINDOW_FRAMES, options.window_stride);
+    let validation = windows_of(&validation_flights, WINDOW_FRAMES, options.window_stride);
+    if training.is_empty() {
+        return Err(TrainError::NoWindows {
+            kind: "training",
+            frames: WINDOW_FRAMES,
+        });
+    }
+    if validation.is_empty() {
+        return Err(TrainError::NoWindows {
+            kind: "validation",
+            frames: WINDOW_FRAMES,
+        });
+    }
+    fs::create_dir_all(dir.path()).map_err(|e| file_error(dir.path(), e))?;
+    let device = Device::flex().autodiff();
+    let (mut trainer, mut state) = if resume && dir.state().exists() {
+        let state: TrainingState = read_json(&dir.state())?;
+        let (model, config) = load_model(dir, &dir.last_weights(), &device)?;
+        let mut trainer = Trainer::with_model(model, config, state.options.clone(), &device);
+        trainer.optimizer_mean = load_optimizer(trainer.optimizer_mean, &dir.optimizer("mean"))?;
+        trainer.optimizer_rest = load_optimizer(trainer.optimizer_rest, &dir.optimizer("rest"))?;
+        (trainer, state)
+    } else {
+        let config = MuseConfig::paper(
+            spec.mode,
+            spec.layout,
+            spec.modalities,
+            fit_normalisation(&training),
+        );
+        write_json(&dir.config(), &config)?;
+        let state = TrainingState {
+            spec,
+            options: options.clone(),
+            training_flights: training_flights.iter().map(|f| f.name.clone()).collect(),
+            validation_flights: validation_flights.iter().map(|f| f.name.clone()).collect(),
+            history: Vec::new(),
+            best_validation_loss: f64::INFINITY,
+        };
+        (Trainer::new(config, options.clone(), &device), state)
+    };
+    let options = state.options.clone();
+    let mut order: Vec<usize> = (0..training.len()).collect();
+    let batches = training.len().div_ceil(options.batch_size.max(1));
+    for epoch in state.history.len() + 1..=options.epochs {
+        let mut rng = ChaCha8Rng::seed_from_u64(
+            options.seed ^ (epoch as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+        );
+        order.shuffle(&mut rng);
+        let mut loss_sum = 0.0f64;
+        for (index, chunk) in order.chunks(options.batch_size.max(1)).enumerate() {
+            let refs: Vec<&Window> = chunk.iter().map(|&k| &training[k]).collect();
+            let values = trainer
+                .step(&refs)
+                .map_err(|(term, value)| TrainError::NonFinite {
+                    term,
+                    value,
+                    epoch,
+                    batch: index + 1,
+                    dir: dir.path().to_path_buf(),
+                })?;
+            loss_sum += f64::from(values[3]);
+            progress(TrainProgress::Batch {
+                epoch,
+                batch: index + 1,
+                batches,
+                loss: values[3],
+            });
+        }
+        let [geodesic, smoothness, nll, validation_loss] = trainer.evaluate(&validation);
+        state.history.push(EpochSummary {
+            epoch,
+            training_loss: loss_sum / batches as f64,
+            validation_loss,
+            validation_terms: [geodesic, smoothness, nll],
+        });
+        if validation_loss < state.best_validation_loss {
+            state.best_validation_loss = validation_loss;
+            save_weights(&trainer.model, &dir.best_weights())?;
+        }
+        save_weights(&trainer.model, &dir.last_weights())?;
+        for (part, optimizer) in [
+            ("mean", &trainer.optimizer_mean),
+            ("rest", &trainer.optimizer_rest),
+        ] {
+            let path = dir.optimizer(part);
+            let bytes = optimizer
+                .into_bytes()
+                .map_err(|e| file_error(&path, format!("{e:?}")))?;
+            fs::write(partial(&path), &bytes[..]).map_err(|e| file_error(&path, e))?;
+            commit(&path)?;
+        }
+        write_json(&dir.state(), &state)?;
+        progress(TrainProgress::Epoch {
+            epoch,
+            validation_loss,
+        });
+    }
+    Ok(state)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::muse::mamba::MambaConfig;
+    use crate::muse::synthetic::mis_scaled_flight;
+
+    fn small_config(windows: &[Window]) -> MuseConfig {
+        let mut config = MuseConfig::paper(
+            MuseMode::NonZeroMean,
+            TokenLayout::Concatenated,
+            Modalities::ALL,
+            fit_normalisation(windows),
+        );
+        config.image_dim = 32;
+        config.imu_dim = 32;
+        config.odometry_dim = 32;
+        config.mamba = MambaConfig {
+            width: 32,
+            blocks: 2,
+            state: 8,
+            expand: 2,
+        };
+        config
+    }
+
+    #[test]
+    fn training_decreases_the_loss_and_overfits_a_tiny_set() {
+        let flight = mis_scaled_flight("tiny", 160, 0.05, 0.002, 1);
+        let windows = windows_of(&[&flight], WINDOW_FRAMES, 10);
+        assert_eq!(windows.len(), 7);
+        let options = TrainOptions {
+            learning_rate_mean: 3e-3,
+            learning_rate_rest: 3e-3,
+            ..TrainOptions::default()
+        };
+        let mut trainer = Trainer::new(small_config(&windows), options, &Device::flex().autodiff());
+        let before = trainer.evaluate(&windows);
+        let refs: Vec<&Window> = windows.iter().collect();
+        for _ in 0..150 {
+            trainer.step(&refs).expect("finite losses");
+        }
+        let after = trainer.evaluate(&windows);
+        println!("before {before:?}\nafter  {after:?}");
+        assert!(
+            before[0].abs() < 1e-6,
+            "zero-initialised decoders start at no correction"
+        );
+        assert!(
+            after[3] < 0.1 * before[3],
+            "total loss {} -> {}",
+            before[3],
+            after[3]
+        );
+        assert!(
+            after[2] < before[2] - 4.0,
+            "L_nll {} -> {}",
+            before[2],
+            after[2]
+        );
+        // Removing all the error would give L_geo = -0.5 E[xi^T P xi], about
+        // -2.9 with the shrunk P; the attitude part is white noise, so only
+        // the translation (about half) can be learnt.
+        assert!(after[0] < -1.0, "L_geo {}", after[0]);
+    }
+}

@@ -1,0 +1,290 @@
+//! Windows of `T` frames cut from a flight: the error MUSE learns and the
+//! per-frame inputs of its three token streams.
+//!
+//! Both trajectories share the window's first pose (paper section III-A):
+//! the ground truth is moved into the VIO's world so that it coincides with
+//! the VIO at the window start, `T_gt'_i = T_hat_s T_gt_s^-1 T_gt_i`, and the
+//! error is `xi_i = log(T_gt'_i T_hat_i^-1) = [rho; phi]` (m, rad), a left
+//! perturbation in the VIO's world, so that `T_gt'_i = exp(xi_i) T_hat_i`
+//! and a prediction corrects the VIO as `exp(mu_i) T_hat_i` with no ground
+//! truth needed at run time. `xi_s = 0` by construction.
+
+use nalgebra::{Matrix6, Vector6};
+
+use super::flight::{
+    FlightRecord, FrameRecord, IMAGE_STATISTICS_DIM, IMU_CHANNELS, IMU_SAMPLES_PER_FRAME,
+};
+use crate::lie::{SE3, se3, so3};
+
+/// Frames per window (the paper's `T = 100`; 5 s at 20 Hz).
+pub const WINDOW_FRAMES: usize = 100;
+
+/// Length of a frame's IMU token input: the frame's samples, flattened.
+pub const IMU_FEATURE_DIM: usize = IMU_SAMPLES_PER_FRAME * IMU_CHANNELS;
+
+/// Length of a frame's odometry token input: the VIO's motion since the
+/// window start (world displacement, m; rotation vector of `R_i R_s^T`,
+/// rad), then the VIO's covariance of that motion as half log variances
+/// (6) and correlations (15, upper triangle row by row).
+pub const ODOMETRY_FEATURE_DIM: usize = 27;
+
+/// Length of the raw VIO motion fed to the skip connection: the first six
+/// odometry features.
+pub const SKIP_FEATURE_DIM: usize = 6;
+
+/// Smallest variance used when taking logs and correlations, m^2 or rad^2
+/// (the anchor frame's relative covariance is exactly zero).
+const VARIANCE_FLOOR: f64 = 1e-12;
+
+/// One window's inputs and targets, frame by frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Window {
+    /// Index of the window's first frame in its flight.
+    pub start: usize,
+    /// Frame times, ns.
+    pub timestamps_ns: Vec<i64>,
+    /// The VIO's poses, `world_from_body` in the VIO's world.
+    pub world_from_body_vio: Vec<SE3>,
+    /// Ground truth re-anchored into the VIO's world at the window start.
+    pub world_from_body_true: Vec<SE3>,
+    /// The errors `xi_i = log(T_gt'_i T_hat_i^-1)`, `[rho; phi]`, m and rad.
+    pub errors: Vec<Vector6<f64>>,
+    /// The VIO's own covariance of `xi_i`: its covariance growth since the
+    /// window start, `Sigma_i - Sigma_s`, with negative eigenvalues (updates
+    /// can shrink the covariance) raised to a floor of 1e-10. This is the
+    /// filter-covariance baseline; it treats the error at the start and its
+    /// growth over the window as independent.
+    pub vio_covariance: Vec<Matrix6<f64>>,
+    /// Image token inputs, `[frames][IMAGE_STATISTICS_DIM]`, row-major.
+    pub image: Vec<f32>,
+    /// IMU token inputs, `[frames][IMU_FEATURE_DIM]`.
+    pub imu: Vec<f32>,
+    /// Odometry token inputs, `[frames][ODOMETRY_FEATURE_DIM]`.
+    pub odometry: Vec<f32>,
+    /// Whether a fault is active at each frame.
+    pub fault_active: Vec<bool>,
+}
+
+impl Window {
+    /// Frames in the window.
+    pub fn len(&self) -> usize {
+        self.timestamps_ns.len()
+    }
+
+    /// Whether the window has no frames.
+    pub fn is_empty(&self) -> bool {
+        self.timestamps_ns.is_empty()
+    }
+
+    /// Whether any frame of the window has an active fault.
+    pub fn has_fault(&self) -> bool {
+        self.fault_active.iter().any(|&active| active)
+    }
+}
+
+/// Start indices of the windows of `len` frames in a flight of `frames`
+/// frames, every `stride` frames; no partial window.
+pub fn window_starts(frames: usize, len: usize, stride: usize) -> Vec<usize> {
+    if frames < len || stride == 0 {
+        return Vec::new();
+    }
+    (0..=frames - len).step_by(stride).collect()
+}
+
+/// The window of `len` frames starting at frame `start` of `flight`.
+///
+/// # Panics
+/// When `start + len` exceeds the flight (a caller's indexing error).
+pub fn cut_window(flight: &FlightRecord, start: usize, len: usize) -> Window {
+    let frames = &flight.frames[start..start + len];
+    let anchor = &frames[0];
+    let vio_from_true = anchor.world_from_body_vio * anchor.world_from_body_true.inverse();
+    let mut window = Window {
+        start,
+        timestamps_ns: Vec::with_capacity(len),
+        world_from_body_vio: Vec::with_capacity(len),
+        world_from_body_true: Vec::with_capacity(len),
+        errors: Vec::with_capacity(len),
+        vio_covariance: Vec::with_capacity(len),
+        image: Vec::with_capacity(len * IMAGE_STATISTICS_DIM),
+        imu: Vec::with_capacity(len * IMU_FEATURE_DIM),
+        odometry: Vec::with_capacity(len * ODOMETRY_FEATURE_DIM),
+        fault_active: Vec::with_capacity(len),
+    };
+    for frame in frames {
+        let world_from_body_true = vio_from_true * frame.world_from_body_true;
+        let covariance = relative_covariance(&frame.vio_covariance, &anchor.vio_covariance);
+        window.timestamps_ns.push(frame.timestamp_ns);
+        window.errors.push(se3::log(
+            &(world_from_body_true * frame.world_from_body_vio.inverse()),
+        ));
+        window.world_from_body_vio.push(frame.world_from_body_vio);
+        window.world_from_body_true.push(world_from_body_true);
+        window.image.extend_from_slice(&frame.image_statistics);
+        window.imu.extend(frame.imu.iter().flatten());
+        window
+            .odometry
+            .extend(odometry_features(frame, anchor, &covariance));
+        window.vio_covariance.push(covariance);
+        window.fault_active.push(frame.fault_active);
+    }
+    window
+}
+
+/// `Sigma_i - Sigma_s`, symmetrised, eigenvalues raised to 1e-10.
+fn relative_covariance(covariance: &Matrix6<f64>, anchor: &Matrix6<f64>) -> Matrix6<f64> {
+    let difference = covariance - anchor;
+    let symmetric = (difference + difference.transpose()) * 0.5;
+    let mut eigen = symmetric.symmetric_eigen();
+    eigen
+        .eigenvalues
+        .iter_mut()
+        .for_each(|value| *value = value.max(1e-10));
+    eigen.recompose()
+}
+
+/// The odometry token input of `frame` in a window anchored at `anchor`
+/// (layout at [`ODOMETRY_FEATURE_DIM`]).
+fn odometry_features(
+    frame: &FrameRecord,
+    anchor: &FrameRecord,
+    covariance: &Matrix6<f64>,
+) -> [f32; ODOMETRY_FEATURE_DIM] {
+    let displacement = frame.world_from_body_vio.translation.vector
+        - anchor.world_from_body_vio.translation.vector;
+    let rotation = so3::log(
+        &(frame.world_from_body_vio.rotation * anchor.world_from_body_vio.rotation.inverse()),
+    );
+    let mut features = [0.0f32; ODOMETRY_FEATURE_DIM];
+    let mut slot = features.iter_mut();
+    let mut push = |value: f64| {
+        if let Some(entry) = slot.next() {
+            *entry = value as f32;
+        }
+    };
+    displacement
+        .iter()
+        .chain(rotation.iter())
+        .for_each(|&value| push(value));
+    let variance = |k: usize| covariance[(k, k)].max(VARIANCE_FLOOR);
+    (0..6).for_each(|k| push(0.5 * variance(k).ln()));
+    for row in 0..6 {
+        for column in row + 1..6 {
+            push(
+                (covariance[(row, column)] / (variance(row) * variance(column)).sqrt())
+                    .clamp(-1.0, 1.0),
+            );
+        }
+    }
+    features
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::muse::flight::{IMAGE_STATISTICS_DIM, IMU_CHANNELS, IMU_SAMPLES_PER_FRAME};
+    use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+
+    fn pose(x: f64, y: f64, z: f64, yaw: f64) -> SE3 {
+        Isometry3::from_parts(
+            Translation3::new(x, y, z),
+            UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
+        )
+    }
+
+    /// A flight whose VIO sees the true motion in a world turned by 90 deg
+    /// and shifted, plus a drift of `drift_per_frame` m along world x.
+    fn flight(frames: usize, drift_per_frame: f64) -> FlightRecord {
+        let vio_from_true = pose(5.0, -2.0, 1.0, std::f64::consts::FRAC_PI_2);
+        let frames = (0..frames)
+            .map(|i| {
+                let t = i as f64 * 0.05;
+                let truth = pose(t.cos(), t.sin(), 1.0 + 0.1 * t, 0.3 * t);
+                let drift = Translation3::new(drift_per_frame * i as f64, 0.0, 0.0);
+                FrameRecord {
+                    timestamp_ns: i as i64 * 50_000_000,
+                    world_from_body_vio: Isometry3::from_parts(drift, UnitQuaternion::identity())
+                        * vio_from_true
+                        * truth,
+                    vio_covariance: Matrix6::identity() * (1e-4 * (1.0 + i as f64)),
+                    world_from_body_true: truth,
+                    image_statistics: [0.5; IMAGE_STATISTICS_DIM],
+                    imu: [[0.1; IMU_CHANNELS]; IMU_SAMPLES_PER_FRAME],
+                    fault_active: i == 3,
+                }
+            })
+            .collect();
+        FlightRecord {
+            name: "test".into(),
+            frames,
+        }
+    }
+
+    #[test]
+    fn window_start_has_zero_error_whatever_the_worlds() {
+        let window = cut_window(&flight(30, 0.0), 7, 10);
+        assert_eq!(window.len(), 10);
+        for error in &window.errors {
+            assert!(error.norm() < 1e-12, "error {error} without drift");
+        }
+        assert!(
+            (window.world_from_body_true[0].translation.vector
+                - window.world_from_body_vio[0].translation.vector)
+                .norm()
+                < 1e-12
+        );
+    }
+
+    #[test]
+    fn drift_shows_as_a_world_translation_error_that_corrects_the_vio() {
+        let drift = 0.01;
+        let window = cut_window(&flight(30, drift), 5, 10);
+        for (k, error) in window.errors.iter().enumerate() {
+            let expected = Vector6::new(-drift * k as f64, 0.0, 0.0, 0.0, 0.0, 0.0);
+            assert!((error - expected).norm() < 1e-12, "frame {k}: {error}");
+            let corrected = se3::exp(error) * window.world_from_body_vio[k];
+            let truth = window.world_from_body_true[k];
+            assert!((corrected.translation.vector - truth.translation.vector).norm() < 1e-12);
+            assert!(corrected.rotation.angle_to(&truth.rotation) < 1e-12);
+        }
+    }
+
+    #[test]
+    fn odometry_features_hold_the_motion_and_the_covariance_growth() {
+        let data = flight(30, 0.0);
+        let window = cut_window(&data, 4, 10);
+        let row =
+            |k: usize| &window.odometry[k * ODOMETRY_FEATURE_DIM..(k + 1) * ODOMETRY_FEATURE_DIM];
+        assert!(
+            row(0)[..6].iter().all(|&v| v.abs() < 1e-6),
+            "anchor motion is zero"
+        );
+        let expected = data.frames[7].world_from_body_vio.translation.vector
+            - data.frames[4].world_from_body_vio.translation.vector;
+        let displacement = Vector3::new(
+            f64::from(row(3)[0]),
+            f64::from(row(3)[1]),
+            f64::from(row(3)[2]),
+        );
+        assert!((displacement - expected).norm() < 1e-6);
+        // Sigma_i - Sigma_s = 3e-4 I at k = 3: half log variance, no correlation.
+        assert!(
+            row(3)[6..12]
+                .iter()
+                .all(|&v| (f64::from(v) - 0.5 * 3e-4f64.ln()).abs() < 1e-5)
+        );
+        assert!(row(3)[12..].iter().all(|&v| v.abs() < 1e-6));
+        assert!((window.vio_covariance[3] - Matrix6::identity() * 3e-4).norm() < 1e-12);
+        assert!(window.vio_covariance[0].symmetric_eigenvalues().min() > 0.0);
+        assert_eq!(window.fault_active.iter().filter(|&&f| f).count(), 0);
+        assert!(cut_window(&data, 0, 10).has_fault());
+    }
+
+    #[test]
+    fn window_starts_cover_the_flight_without_partial_windows() {
+        assert_eq!(window_starts(250, 100, 50), vec![0, 50, 100, 150]);
+        assert_eq!(window_starts(100, 100, 50), vec![0]);
+        assert!(window_starts(99, 100, 50).is_empty());
+        assert!(window_starts(300, 100, 0).is_empty());
+    }
+}
