@@ -8,6 +8,7 @@ use anyhow::{Context, Result};
 use burn::tensor::Device;
 use muse_estimator::muse::inputs::{batch, fit_normalisation};
 use muse_estimator::muse::model::{Modalities, MuseConfig, MuseMode, TokenLayout};
+use muse_estimator::muse::stream::MuseStream;
 use muse_estimator::muse::synthetic::mis_scaled_flight;
 use muse_estimator::muse::train::{TrainOptions, Trainer, windows_of};
 use muse_estimator::muse::window::{WINDOW_FRAMES, Window};
@@ -189,7 +190,7 @@ pub fn bench_train_step(batch: usize, steps: usize) -> Result<()> {
 }
 
 /// Times MUSE inference on one core: one window at batch 1, and the
-/// streaming update per frame; prints medians.
+/// streaming update per frame (interleaved layout); prints medians.
 pub fn bench_inference(repeats: usize) -> Result<()> {
     let (windows, config) = synthetic_windows(1);
     let device = Device::flex();
@@ -215,6 +216,27 @@ pub fn bench_inference(repeats: usize) -> Result<()> {
         WINDOW_FRAMES,
         wall_s.len(),
         1e3 * median(wall_s)
+    );
+    let flight = mis_scaled_flight("bench", WINDOW_FRAMES, 0.05, 0.002, 2);
+    let interleaved = MuseConfig {
+        layout: TokenLayout::Interleaved,
+        ..config
+    };
+    let model = interleaved.init(&device);
+    let mut stream = MuseStream::new(&model, &interleaved)?;
+    let mut update_s = Vec::new();
+    for _ in 0..repeats.max(1).div_ceil(10) {
+        stream.reset();
+        for frame in &flight.frames {
+            let started = Instant::now();
+            std::hint::black_box(stream.push(frame));
+            update_s.push(started.elapsed().as_secs_f64());
+        }
+    }
+    println!(
+        "muse streaming update (interleaved layout, one frame = 3 tokens), one thread, median of {}: {:.3} ms",
+        update_s.len(),
+        1e3 * median(update_s)
     );
     Ok(())
 }

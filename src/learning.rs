@@ -1,6 +1,7 @@
-//! `muse dataset`: run folders into a MUSE training dataset (the VIO run
-//! over each, frame records with ground truth and features, written as
-//! safetensors files and a manifest).
+//! The learning commands: `muse dataset` (run folders into a MUSE training
+//! dataset: the VIO run over each, frame records with ground truth and
+//! features, written as safetensors files and a manifest), `muse train` and
+//! `muse eval` (MUSE and its baselines on chunks, corrected trajectories).
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -9,8 +10,26 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
-use muse_estimator::muse::dataset::{FlightEntry, write_dataset};
-use muse_estimator::muse::flight::{FlightRecord, FrameRecord, flight_name, load_flight};
+use muse_estimator::data::PoseStamped;
+use muse_estimator::formats::covariance::{
+    PoseCovariance, read_covariance_csv, write_covariance_csv,
+};
+use muse_estimator::formats::trajectory_file::read_trajectory;
+use muse_estimator::formats::tum::write_tum;
+use muse_estimator::metrics::uncertainty::CHUNK_STRIDE;
+use muse_estimator::muse::dataset::{FlightEntry, MANIFEST_FILE, read_dataset, write_dataset};
+use muse_estimator::muse::evaluation::{
+    EmpiricalCovariances, evaluation_chunks, markdown_table, score_methods,
+};
+use muse_estimator::muse::flight::{
+    FlightRecord, FrameRecord, flight_name, load_flight, with_external_estimates,
+};
+use muse_estimator::muse::model::{Modalities, MuseMode, TokenLayout};
+use muse_estimator::muse::predict::{CorrectedPose, MuseEstimator, correct_flight};
+use muse_estimator::muse::train::{
+    ModelDir, ModelSpec, TrainOptions, TrainProgress, read_json, train,
+};
+use muse_estimator::muse::window::WINDOW_FRAMES;
 use muse_estimator::vio::odometry::VioParams;
 
 use crate::odometry::load_params;
@@ -119,4 +138,272 @@ fn final_position_error_m(frames: &[FrameRecord]) -> f64 {
     let true_from_vio = first.world_from_body_true * first.world_from_body_vio.inverse();
     let anchored = true_from_vio * last.world_from_body_vio;
     (anchored.translation.vector - last.world_from_body_true.translation.vector).norm()
+}
+
+/// The streams `--modalities` names.
+fn parse_modalities(text: &str) -> Result<Modalities> {
+    let mut modalities = Modalities {
+        camera: false,
+        imu: false,
+        odometry: false,
+    };
+    for name in text.split(',').map(str::trim) {
+        match name {
+            "cam" | "camera" => modalities.camera = true,
+            "imu" => modalities.imu = true,
+            "odom" | "odometry" => modalities.odometry = true,
+            other => bail!(
+                "--modalities: unknown stream {other:?}; expected a comma-separated list of cam, imu, odom"
+            ),
+        }
+    }
+    if modalities.count() == 0 {
+        bail!("--modalities: name at least one of cam, imu, odom");
+    }
+    Ok(modalities)
+}
+
+#[derive(Args)]
+pub struct TrainArgs {
+    /// Dataset folder written by `muse dataset`.
+    #[arg(long, value_name = "DS")]
+    data: PathBuf,
+    /// Model folder: config.json, model.safetensors (best), last.safetensors,
+    /// optimiser states, training.json, empirical.json.
+    #[arg(long, value_name = "MODEL_DIR")]
+    out: PathBuf,
+    /// non-zero-mean (mean and covariance) or zero-mean (covariance only).
+    #[arg(long, default_value = "non-zero-mean", value_parser = ["non-zero-mean", "zero-mean"])]
+    mode: String,
+    /// Input streams, comma-separated: cam, imu, odom.
+    #[arg(long, default_value = "cam,imu,odom")]
+    modalities: String,
+    /// Token order: concatenated (the paper's) or interleaved (streaming).
+    #[arg(long, default_value = "concatenated", value_parser = ["concatenated", "interleaved"])]
+    layout: String,
+    /// Passes over the training windows.
+    #[arg(long, default_value_t = TrainOptions::default().epochs)]
+    epochs: usize,
+    /// Seeds the weights and the batch order.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Continue the training found in --out (same data).
+    #[arg(long)]
+    resume: bool,
+}
+
+pub fn run_train_command(args: &TrainArgs) -> Result<()> {
+    let flights = read_dataset(&args.data)
+        .with_context(|| format!("reading the dataset {}", args.data.display()))?;
+    let spec = ModelSpec {
+        mode: if args.mode == "zero-mean" {
+            MuseMode::ZeroMean
+        } else {
+            MuseMode::NonZeroMean
+        },
+        layout: if args.layout == "interleaved" {
+            TokenLayout::Interleaved
+        } else {
+            TokenLayout::Concatenated
+        },
+        modalities: parse_modalities(&args.modalities)?,
+    };
+    let options = TrainOptions {
+        epochs: args.epochs,
+        seed: args.seed,
+        ..TrainOptions::default()
+    };
+    let bar = ProgressBar::new(0).with_style(
+        ProgressStyle::with_template(
+            "train epoch {msg} [{bar:40}] {pos}/{len} batches, {per_sec}, eta {eta}",
+        )
+        .context("progress bar template")?
+        .progress_chars("=> "),
+    );
+    let started = std::time::Instant::now();
+    let dir = ModelDir::new(&args.out);
+    let state = train(
+        &flights,
+        spec,
+        options,
+        &dir,
+        args.resume,
+        &mut |progress| match progress {
+            TrainProgress::Batch {
+                epoch,
+                batch,
+                batches,
+                loss,
+            } => {
+                bar.set_length(batches as u64);
+                bar.set_position(batch as u64);
+                bar.set_message(format!("{epoch} (loss {loss:.3})"));
+            }
+            TrainProgress::Epoch {
+                epoch,
+                validation_loss,
+            } => {
+                // Printed even when the bar is hidden (output not a terminal).
+                bar.suspend(|| println!("epoch {epoch}: validation loss {validation_loss:.4}"));
+            }
+        },
+    )
+    .with_context(|| format!("training into {}", args.out.display()))?;
+    bar.finish_and_clear();
+    println!(
+        "trained {} epochs on {} flights (validation: {}) in {:.1} min; best validation loss {:.4}; model in {}",
+        state.history.len(),
+        state.training_flights.len(),
+        state.validation_flights.join(", "),
+        started.elapsed().as_secs_f64() / 60.0,
+        state.best_validation_loss,
+        args.out.display()
+    );
+    Ok(())
+}
+
+#[derive(Args)]
+pub struct EvalArgs {
+    /// Model folder written by `muse train`.
+    #[arg(long, value_name = "MODEL_DIR")]
+    model: PathBuf,
+    /// A run folder (`muse generate`, EuRoC layout with ground truth), on
+    /// which the toy VIO is run, or a dataset folder (`muse dataset`).
+    #[arg(long, value_name = "DIR")]
+    dataset: PathBuf,
+    /// Poses of another VIO on the run (TUM), to be corrected instead of
+    /// the toy VIO's; needs a run folder.
+    #[arg(long, value_name = "EST.tum")]
+    vio: Option<PathBuf>,
+    /// That VIO's pose covariances (`muse vio --cov` format, MUSE
+    /// convention); without it the covariance features are a constant.
+    #[arg(long, value_name = "COV.csv", requires = "vio")]
+    cov: Option<PathBuf>,
+    /// Where to write, per flight, the corrected trajectory (TUM) and
+    /// its covariances (CSV), and metrics.md.
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// VIO settings TOML, as `muse vio --params` (run folders only).
+    #[arg(long, value_name = "FILE.toml")]
+    params: Option<PathBuf>,
+}
+
+/// The flights `muse eval` runs on.
+fn eval_flights(args: &EvalArgs) -> Result<Vec<FlightRecord>> {
+    if args.dataset.join(MANIFEST_FILE).exists() {
+        if args.vio.is_some() {
+            bail!(
+                "--vio needs a run folder, but {} is a dataset",
+                args.dataset.display()
+            );
+        }
+        return read_dataset(&args.dataset)
+            .with_context(|| format!("reading the dataset {}", args.dataset.display()));
+    }
+    let params = load_params(args.params.as_deref())?;
+    let flight = load_run(&args.dataset, &params, 0, 1)?;
+    let Some(vio) = &args.vio else {
+        return Ok(vec![flight]);
+    };
+    let poses = read_trajectory(vio).with_context(|| format!("reading {}", vio.display()))?;
+    let covariances = match &args.cov {
+        Some(path) => {
+            Some(read_covariance_csv(path).with_context(|| format!("reading {}", path.display()))?)
+        }
+        None => None,
+    };
+    let replaced =
+        with_external_estimates(&flight, &poses, covariances.as_deref()).with_context(|| {
+            format!(
+                "matching {} to the frames of {}",
+                vio.display(),
+                args.dataset.display()
+            )
+        })?;
+    Ok(vec![replaced])
+}
+
+pub fn run_eval_command(args: &EvalArgs) -> Result<()> {
+    let estimator = MuseEstimator::load(&args.model)
+        .with_context(|| format!("loading the model {}", args.model.display()))?;
+    let empirical_path = ModelDir::new(&args.model).empirical();
+    let empirical: Option<EmpiricalCovariances> = if empirical_path.exists() {
+        Some(read_json(&empirical_path)?)
+    } else {
+        None
+    };
+    let flights = eval_flights(args)?;
+    let refs: Vec<&FlightRecord> = flights.iter().collect();
+    let chunks = evaluation_chunks(&refs);
+    if chunks.is_empty() {
+        bail!("no flight has the {WINDOW_FRAMES} frames of one chunk");
+    }
+    let scores =
+        score_methods(&estimator, empirical.as_ref(), &chunks).context("scoring the chunks")?;
+    let faulted = chunks.iter().filter(|c| c.has_fault()).count();
+    let table = format!(
+        "{} chunk(s) of {WINDOW_FRAMES} frames every {CHUNK_STRIDE} ({faulted} with a fault) from {} flight(s); anchor frames not scored\n\n{}",
+        chunks.len(),
+        flights.len(),
+        markdown_table(&scores)
+    );
+    println!("{table}");
+    if let Some(out) = &args.out {
+        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+        for flight in &flights {
+            write_corrected(out, flight, &correct_flight(&estimator, flight))?;
+        }
+        write_atomically(&out.join("metrics.md"), table.as_bytes())?;
+        println!(
+            "wrote corrected trajectories, covariances and metrics.md to {}",
+            out.display()
+        );
+    }
+    Ok(())
+}
+
+/// Writes `<flight>.tum` and `<flight>_cov.csv` into `out`.
+fn write_corrected(out: &Path, flight: &FlightRecord, corrected: &[CorrectedPose]) -> Result<()> {
+    let poses: Vec<PoseStamped> = corrected
+        .iter()
+        .map(|c| PoseStamped {
+            timestamp_ns: c.timestamp_ns,
+            world_from_body: c.world_from_body,
+        })
+        .collect();
+    let covariances: Vec<PoseCovariance> = corrected
+        .iter()
+        .map(|c| PoseCovariance {
+            timestamp_ns: c.timestamp_ns,
+            covariance: c.covariance,
+        })
+        .collect();
+    let tum = out.join(format!("{}.tum", flight.name));
+    let staged =
+        tempfile::NamedTempFile::new_in(out).context("a temporary file beside the output")?;
+    write_tum(staged.path(), &poses).with_context(|| format!("writing {}", tum.display()))?;
+    staged
+        .persist(&tum)
+        .with_context(|| format!("writing {}", tum.display()))?;
+    let cov = out.join(format!("{}_cov.csv", flight.name));
+    let staged =
+        tempfile::NamedTempFile::new_in(out).context("a temporary file beside the output")?;
+    write_covariance_csv(staged.path(), &covariances)
+        .with_context(|| format!("writing {}", cov.display()))?;
+    staged
+        .persist(&cov)
+        .with_context(|| format!("writing {}", cov.display()))?;
+    Ok(())
+}
+
+fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
+    let dir = path.parent().unwrap_or(Path::new("."));
+    let mut staged =
+        tempfile::NamedTempFile::new_in(dir).context("a temporary file beside the output")?;
+    std::io::Write::write_all(&mut staged, bytes)
+        .with_context(|| format!("writing {}", path.display()))?;
+    staged
+        .persist(path)
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
 }

@@ -3,6 +3,7 @@
 mod bench;
 mod learning;
 mod odometry;
+mod suite_command;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -34,6 +35,10 @@ enum Command {
     /// Render one stereo frame of a scenario, both eyes side by side, as a
     /// PNG for a person to look at.
     Render(RenderArgs),
+    /// Generate every run of a suite file (TOML: runs of scenarios with
+    /// their seeds, durations and faults) into DIR/<run name>/, skipping
+    /// runs already there.
+    Suite(suite_command::SuiteArgs),
     /// Run the toy stereo VIO over an EuRoC ASL folder: a TUM trajectory
     /// and, with --cov, each pose's covariance.
     Vio(odometry::VioArgs),
@@ -44,6 +49,11 @@ enum Command {
     /// run, frame records with ground truth, image statistics, IMU slots
     /// and fault flags, written as safetensors files and a JSON manifest.
     Dataset(learning::DatasetArgs),
+    /// Train a MUSE model on a dataset (`muse dataset`), with checkpoints.
+    Train(learning::TrainArgs),
+    /// Run a MUSE model on a run folder or dataset: metrics of MUSE and its
+    /// baselines on 100-frame chunks, corrected trajectories.
+    Eval(learning::EvalArgs),
     /// Measure speed (figures for the README).
     Bench {
         #[command(subcommand)]
@@ -150,7 +160,8 @@ enum BenchTarget {
         #[arg(long, default_value_t = 5)]
         steps: usize,
     },
-    /// MUSE inference on one core: one window, and the streaming update.
+    /// MUSE inference on one core: one window of 100 frames, and the
+    /// streaming update per frame.
     Inference {
         /// Runs; the median is reported.
         #[arg(long, default_value_t = 50)]
@@ -240,9 +251,12 @@ fn main() -> ExitCode {
     let result = match &cli.command {
         Command::Generate(args) => run_generate(args),
         Command::Render(args) => run_render(args),
+        Command::Suite(args) => suite_command::run_suite_command(args),
         Command::Vio(args) => odometry::run_vio_command(args),
         Command::Evaluate(args) => odometry::run_evaluate_command(args),
         Command::Dataset(args) => learning::run_dataset_command(args),
+        Command::Train(args) => learning::run_train_command(args),
+        Command::Eval(args) => learning::run_eval_command(args),
         Command::Bench { target } => match target {
             BenchTarget::Generate { scenario, repeats } => scenario
                 .load()

@@ -6,8 +6,10 @@
 //! - [`generate`]: fly a scenario into an EuRoC ASL dataset.
 //! - [`render`]: one stereo frame of a scenario, for viewing.
 //! - [`runner`]: fly a scenario straight into the VIO, in memory.
+//! - [`suite`]: suite files, the runs of a dataset resolved into scenarios.
 
 pub mod generate;
 pub mod render;
 pub mod runner;
 pub mod scenario;
+pub mod suite;

@@ -12,8 +12,10 @@ use std::path::{Path, PathBuf};
 use nalgebra::{Matrix6, Translation3};
 
 use super::image_statistics::{CameraStatistics, image_statistics};
+use crate::data::PoseStamped;
 use crate::data::{GroundTruthState, ImuSample};
 use crate::formats::FormatError;
+use crate::formats::covariance::PoseCovariance;
 use crate::formats::euroc::{EurocPaths, read_groundtruth_csv};
 use crate::formats::faults::{FaultRecord, read_faults_csv};
 use crate::formats::image::read_gray_png;
@@ -109,6 +111,17 @@ pub enum FlightLoadError {
         count: usize,
     },
     /// The run folder's path ends without a name (such as `..`).
+    /// No pose of an external VIO lies within [`EXTERNAL_MATCH_NS`] of a
+    /// camera frame.
+    #[error(
+        "none of the {poses} external pose(s) is within 5 ms of one of the {frames} camera frame(s)"
+    )]
+    NoMatchingPoses {
+        /// External poses given.
+        poses: usize,
+        /// Frames of the flight.
+        frames: usize,
+    },
     #[error("{0}: the run folder has no name to call the flight by")]
     Unnamed(PathBuf),
 }
@@ -534,4 +547,64 @@ mod tests {
         assert_eq!(flight_name(&inside).unwrap(), "square");
         assert!(flight_name(Path::new("/")).is_err());
     }
+}
+
+/// Largest time between a camera frame and an external VIO pose taken for
+/// it, ns.
+pub const EXTERNAL_MATCH_NS: i64 = 5_000_000;
+
+/// The pose in `poses` (sorted by time) nearest to `t`, if within
+/// [`EXTERNAL_MATCH_NS`].
+fn nearest_pose(poses: &[PoseStamped], t: i64) -> Option<usize> {
+    let after = poses.partition_point(|p| p.timestamp_ns < t);
+    [after.checked_sub(1), Some(after)]
+        .into_iter()
+        .flatten()
+        .filter(|&k| k < poses.len() && (poses[k].timestamp_ns - t).abs() <= EXTERNAL_MATCH_NS)
+        .min_by_key(|&k| (poses[k].timestamp_ns - t).abs())
+}
+
+/// `flight` with another VIO's poses (and covariances, MUSE convention) in
+/// place of the toy VIO's: the plugin use of MUSE on any VIO. Each frame
+/// takes the pose nearest in time within 5 ms and keeps its sensor
+/// features; frames without one are dropped. Without covariances the
+/// covariance is zero (a constant input; the filter-covariance baseline is
+/// then meaningless). A covariance is matched by its pose's timestamp.
+pub fn with_external_estimates(
+    flight: &FlightRecord,
+    poses: &[PoseStamped],
+    covariances: Option<&[PoseCovariance]>,
+) -> Result<FlightRecord, FlightLoadError> {
+    let mut poses = poses.to_vec();
+    poses.sort_by_key(|p| p.timestamp_ns);
+    let frames: Vec<FrameRecord> = flight
+        .frames
+        .iter()
+        .filter_map(|frame| {
+            let pose = &poses[nearest_pose(&poses, frame.timestamp_ns)?];
+            let covariance = match covariances {
+                Some(all) => {
+                    all.iter()
+                        .find(|c| c.timestamp_ns == pose.timestamp_ns)?
+                        .covariance
+                }
+                None => Matrix6::zeros(),
+            };
+            Some(FrameRecord {
+                world_from_body_vio: pose.world_from_body,
+                vio_covariance: covariance,
+                ..frame.clone()
+            })
+        })
+        .collect();
+    if frames.is_empty() {
+        return Err(FlightLoadError::NoMatchingPoses {
+            poses: poses.len(),
+            frames: flight.frames.len(),
+        });
+    }
+    Ok(FlightRecord {
+        name: flight.name.clone(),
+        frames,
+    })
 }

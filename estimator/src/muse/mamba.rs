@@ -128,22 +128,22 @@ impl MambaConfig {
 /// One pre-norm residual Mamba block.
 #[derive(Module, Debug)]
 pub struct MambaBlock {
-    norm: RmsNorm,
-    in_proj: Linear,
+    pub(super) norm: RmsNorm,
+    pub(super) in_proj: Linear,
     /// Causal depthwise conv taps, `[kernel, inner]`; tap `k` multiplies the
     /// input `kernel - 1 - k` steps back.
-    conv_weight: Param<Tensor<2>>,
-    conv_bias: Param<Tensor<1>>,
-    x_proj: Linear,
-    dt_proj: Linear,
+    pub(super) conv_weight: Param<Tensor<2>>,
+    pub(super) conv_bias: Param<Tensor<1>>,
+    pub(super) x_proj: Linear,
+    pub(super) dt_proj: Linear,
     /// `log(-A)`, `[inner, state]`.
-    a_log: Param<Tensor<2>>,
+    pub(super) a_log: Param<Tensor<2>>,
     /// Skip gain per channel, `[inner]`.
-    d: Param<Tensor<1>>,
-    out_proj: Linear,
-    inner: usize,
-    dt_rank: usize,
-    state: usize,
+    pub(super) d: Param<Tensor<1>>,
+    pub(super) out_proj: Linear,
+    pub(super) inner: usize,
+    pub(super) dt_rank: usize,
+    pub(super) state: usize,
 }
 
 impl MambaBlock {
@@ -198,8 +198,8 @@ impl MambaBlock {
 /// A stack of Mamba blocks with a final RMSNorm.
 #[derive(Module, Debug)]
 pub struct Mamba {
-    blocks: Vec<MambaBlock>,
-    norm: RmsNorm,
+    pub(super) blocks: Vec<MambaBlock>,
+    pub(super) norm: RmsNorm,
 }
 
 impl Mamba {

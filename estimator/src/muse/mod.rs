@@ -17,6 +17,7 @@
 //! VIO's world frame; the corrected pose is `T' = exp(mu) * T_hat`.
 
 pub mod dataset;
+pub mod evaluation;
 pub mod flight;
 pub mod image_statistics;
 pub mod inputs;
@@ -24,7 +25,9 @@ pub mod ldl;
 pub mod loss;
 pub mod mamba;
 pub mod model;
+pub mod predict;
 pub mod scan;
+pub mod stream;
 pub mod synthetic;
 pub mod train;
 pub mod window;

@@ -187,8 +187,8 @@ impl MuseConfig {
 /// `Linear -> GELU -> Linear`.
 #[derive(Module, Debug)]
 pub struct Decoder {
-    hidden: Linear,
-    output: Linear,
+    pub(super) hidden: Linear,
+    pub(super) output: Linear,
 }
 
 impl Decoder {
@@ -211,9 +211,9 @@ impl Decoder {
 /// encoder width) and its projection MLP to the Mamba width.
 #[derive(Module, Debug)]
 pub struct Encoder {
-    encode: Linear,
-    project_hidden: Linear,
-    project_output: Linear,
+    pub(super) encode: Linear,
+    pub(super) project_hidden: Linear,
+    pub(super) project_output: Linear,
 }
 
 impl Encoder {
@@ -237,8 +237,8 @@ impl Encoder {
 /// (a shallow 6-wide MLP, zero-initialised, added to the mean).
 #[derive(Module, Debug)]
 pub struct MeanHead {
-    decoder: Decoder,
-    skip: Option<Decoder>,
+    pub(super) decoder: Decoder,
+    pub(super) skip: Option<Decoder>,
 }
 
 impl MeanHead {
@@ -284,16 +284,16 @@ pub struct MuseOutput {
 /// The MUSE network.
 #[derive(Module, Debug)]
 pub struct Muse {
-    image: Option<Encoder>,
-    imu: Option<Encoder>,
-    odometry: Option<Encoder>,
-    mamba: Mamba,
+    pub(super) image: Option<Encoder>,
+    pub(super) imu: Option<Encoder>,
+    pub(super) odometry: Option<Encoder>,
+    pub(super) mamba: Mamba,
     /// The mean decoder and skip connection; `None` in zero-mean mode. Kept
     /// apart so that it can have its own learning rate.
     pub mean_head: Option<MeanHead>,
-    covariance_head: Decoder,
+    pub(super) covariance_head: Decoder,
     #[module(skip)]
-    layout: TokenLayout,
+    pub(super) layout: TokenLayout,
 }
 
 impl Muse {

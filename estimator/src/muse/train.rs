@@ -7,7 +7,8 @@
 //! A model directory holds `config.json` (the [`MuseConfig`]),
 //! `model.safetensors` (the weights with the best validation loss),
 //! `last.safetensors` plus `optimizer-mean.bin` / `optimizer-rest.bin`
-//! (where training stopped) and `training.json` (the [`TrainingState`]).
+//! (where training stopped), `training.json` (the [`TrainingState`]) and
+//! `empirical.json` (the empirical-covariance baseline of the training set).
 //! Every file is written beside its final name and renamed into place, so a
 //! crash leaves the previous checkpoint whole.
 
@@ -24,6 +25,7 @@ use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use super::evaluation::EmpiricalCovariances;
 use super::flight::FlightRecord;
 use super::inputs::{Batch, batch, fit_normalisation, precision_tensor};
 use super::loss::{Losses, losses};
@@ -375,6 +377,12 @@ impl ModelDir {
         self.0.join("last.safetensors")
     }
 
+    /// `empirical.json`: the empirical-covariance baseline fitted on the
+    /// training windows.
+    pub fn empirical(&self) -> PathBuf {
+        self.0.join("empirical.json")
+    }
+
     /// `training.json`.
     pub fn state(&self) -> PathBuf {
         self.0.join("training.json")
@@ -408,7 +416,8 @@ fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), TrainError> {
     commit(path)
 }
 
-fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T, TrainError> {
+/// Reads a JSON file of a model directory.
+pub fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T, TrainError> {
     let text = fs::read_to_string(path).map_err(|e| file_error(path, e))?;
     serde_json::from_str(&text).map_err(|e| file_error(path, e))
 }
@@ -497,6 +506,9 @@ pub fn train(
             fit_normalisation(&training),
         );
         write_json(&dir.config(), &config)?;
+        let empirical =
+            EmpiricalCovariances::fit(&training).map_err(|e| file_error(&dir.empirical(), e))?;
+        write_json(&dir.empirical(), &empirical)?;
         let state = TrainingState {
             spec,
             options: options.clone(),

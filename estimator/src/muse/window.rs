@@ -49,12 +49,15 @@ pub struct Window {
     pub world_from_body_true: Vec<SE3>,
     /// The errors `xi_i = log(T_gt'_i T_hat_i^-1)`, `[rho; phi]`, m and rad.
     pub errors: Vec<Vector6<f64>>,
-    /// The VIO's own covariance of `xi_i`: its covariance growth since the
-    /// window start, `Sigma_i - Sigma_s`, with negative eigenvalues (updates
-    /// can shrink the covariance) raised to a floor of 1e-10. This is the
-    /// filter-covariance baseline; it treats the error at the start and its
-    /// growth over the window as independent.
+    /// The VIO's covariance growth since the window start, `Sigma_i -
+    /// Sigma_s`, with negative eigenvalues (updates can shrink the
+    /// covariance) raised to a floor of 1e-10: the VIO's own covariance of
+    /// `xi_i` if the error at the start and its growth over the window were
+    /// independent. An odometry input, and one filter baseline.
     pub vio_covariance: Vec<Matrix6<f64>>,
+    /// The VIO's covariance as it reports it, `Sigma_i` (of the error since
+    /// its own start): the filter baseline as the paper uses MSCKF's.
+    pub vio_covariance_absolute: Vec<Matrix6<f64>>,
     /// Image token inputs, `[frames][IMAGE_STATISTICS_DIM]`, row-major.
     pub image: Vec<f32>,
     /// IMU token inputs, `[frames][IMU_FEATURE_DIM]`.
@@ -106,6 +109,7 @@ pub fn cut_window(flight: &FlightRecord, start: usize, len: usize) -> Window {
         world_from_body_true: Vec::with_capacity(len),
         errors: Vec::with_capacity(len),
         vio_covariance: Vec::with_capacity(len),
+        vio_covariance_absolute: Vec::with_capacity(len),
         image: Vec::with_capacity(len * IMAGE_STATISTICS_DIM),
         imu: Vec::with_capacity(len * IMU_FEATURE_DIM),
         odometry: Vec::with_capacity(len * ODOMETRY_FEATURE_DIM),
@@ -126,13 +130,17 @@ pub fn cut_window(flight: &FlightRecord, start: usize, len: usize) -> Window {
             .odometry
             .extend(odometry_features(frame, anchor, &covariance));
         window.vio_covariance.push(covariance);
+        window.vio_covariance_absolute.push(frame.vio_covariance);
         window.fault_active.push(frame.fault_active);
     }
     window
 }
 
 /// `Sigma_i - Sigma_s`, symmetrised, eigenvalues raised to 1e-10.
-fn relative_covariance(covariance: &Matrix6<f64>, anchor: &Matrix6<f64>) -> Matrix6<f64> {
+pub(super) fn relative_covariance(
+    covariance: &Matrix6<f64>,
+    anchor: &Matrix6<f64>,
+) -> Matrix6<f64> {
     let difference = covariance - anchor;
     let symmetric = (difference + difference.transpose()) * 0.5;
     let mut eigen = symmetric.symmetric_eigen();
@@ -145,7 +153,7 @@ fn relative_covariance(covariance: &Matrix6<f64>, anchor: &Matrix6<f64>) -> Matr
 
 /// The odometry token input of `frame` in a window anchored at `anchor`
 /// (layout at [`ODOMETRY_FEATURE_DIM`]).
-fn odometry_features(
+pub(super) fn odometry_features(
     frame: &FrameRecord,
     anchor: &FrameRecord,
     covariance: &Matrix6<f64>,

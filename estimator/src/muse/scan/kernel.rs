@@ -138,7 +138,7 @@ impl ScanInputs<'_> {
 /// f32's normal range) return `exp(-87)`, about 1.6e-38, which is zero for
 /// the scan.
 #[inline(always)]
-fn exp_nonpositive(x: f32) -> f32 {
+pub(crate) fn exp_nonpositive(x: f32) -> f32 {
     const LN_2_HI: f32 = 0.693_145_75;
     const LN_2_LO: f32 = 1.428_606_8e-6;
     const ROUNDING: f32 = 12_582_912.0;

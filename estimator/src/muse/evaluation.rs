@@ -1,0 +1,160 @@
+//! MUSE against its baselines on 100-frame overlapping chunks (paper
+//! section IV-B): every chunk is a window re-anchored at its first frame,
+//! chunks start every [`CHUNK_STRIDE`] = 50 frames, and each method's
+//! Gaussian is scored on every frame but the anchor (whose error is zero by
+//! construction, so its likelihood would only measure the covariance floor).
+//!
+//! Methods:
+//! - `raw VIO + filter covariance`: no correction; the VIO's covariance as
+//!   it reports it ([`Window::vio_covariance_absolute`]), as the paper uses
+//!   MSCKF's.
+//! - `raw VIO + filter covariance growth`: the same with the covariance
+//!   grown since the window start ([`Window::vio_covariance`]).
+//! - `empirical covariance`: no correction; a zero-mean Gaussian fitted per
+//!   frame index over the training chunks (the paper's empirical baseline).
+//! - `MUSE`: the model's mean and covariance.
+
+use nalgebra::Matrix6;
+use serde::{Deserialize, Serialize};
+
+use super::flight::FlightRecord;
+use super::predict::MuseEstimator;
+use super::window::{WINDOW_FRAMES, Window, cut_window};
+use crate::metrics::uncertainty::{
+    CHUNK_STRIDE, EmpiricalGaussians, EmpiricalMean, FrameOutcome, Gaussian6, UncertaintyError,
+    UncertaintyMetrics, chunk_starts,
+};
+
+/// The empirical baseline as stored beside a model (`empirical.json`): one
+/// zero-mean covariance per frame index, row-major 6x6.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EmpiricalCovariances {
+    /// `covariances[k]` is the covariance of the error at frame `k` of a
+    /// chunk, 36 values, m^2 / m rad / rad^2.
+    pub covariances: Vec<Vec<f64>>,
+}
+
+impl EmpiricalCovariances {
+    /// Fits the zero-mean per-index Gaussians to the errors of `windows`.
+    pub fn fit(windows: &[Window]) -> Result<Self, UncertaintyError> {
+        let chunks: Vec<&[nalgebra::Vector6<f64>]> =
+            windows.iter().map(|w| w.errors.as_slice()).collect();
+        let fitted = EmpiricalGaussians::fit(&chunks, EmpiricalMean::Zero)?;
+        let covariances = (0..fitted.frames_per_chunk())
+            .filter_map(|k| fitted.prediction(k))
+            .map(|g| g.covariance.transpose().as_slice().to_vec())
+            .collect();
+        Ok(Self { covariances })
+    }
+
+    /// The Gaussian at frame `k` of a chunk (the last index's beyond the
+    /// fitted length).
+    pub fn prediction(&self, k: usize) -> Gaussian6 {
+        let values = &self.covariances[k.min(self.covariances.len().saturating_sub(1))];
+        Gaussian6::zero_mean(Matrix6::from_row_slice(values))
+    }
+}
+
+/// One method's scores.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MethodScore {
+    /// The method's name.
+    pub method: &'static str,
+    /// Its metrics over all chunks.
+    pub metrics: UncertaintyMetrics,
+}
+
+/// The chunks (windows every 50 frames) of `flights`.
+pub fn evaluation_chunks(flights: &[&FlightRecord]) -> Vec<Window> {
+    flights
+        .iter()
+        .flat_map(|flight| {
+            chunk_starts(flight.frames.len(), WINDOW_FRAMES, CHUNK_STRIDE)
+                .into_iter()
+                .map(|start| cut_window(flight, start, WINDOW_FRAMES))
+        })
+        .collect()
+}
+
+/// The scored frames of one chunk under per-frame predictions.
+fn outcomes(window: &Window, predictions: impl Fn(usize) -> Gaussian6) -> Vec<FrameOutcome> {
+    (1..window.len())
+        .map(|i| FrameOutcome {
+            world_from_body_true: window.world_from_body_true[i],
+            world_from_body_estimate: window.world_from_body_vio[i],
+            prediction: predictions(i),
+        })
+        .collect()
+}
+
+/// Scores MUSE and the baselines on `chunks`; `empirical` may be absent (a
+/// model directory without `empirical.json`).
+pub fn score_methods(
+    estimator: &MuseEstimator,
+    empirical: Option<&EmpiricalCovariances>,
+    chunks: &[Window],
+) -> Result<Vec<MethodScore>, UncertaintyError> {
+    let mut scores = Vec::new();
+    let filter: Vec<Vec<FrameOutcome>> = chunks
+        .iter()
+        .map(|w| outcomes(w, |i| Gaussian6::zero_mean(w.vio_covariance_absolute[i])))
+        .collect();
+    scores.push(MethodScore {
+        method: "raw VIO + filter covariance",
+        metrics: UncertaintyMetrics::evaluate(&filter)?,
+    });
+    let growth: Vec<Vec<FrameOutcome>> = chunks
+        .iter()
+        .map(|w| outcomes(w, |i| Gaussian6::zero_mean(w.vio_covariance[i])))
+        .collect();
+    scores.push(MethodScore {
+        method: "raw VIO + filter covariance growth",
+        metrics: UncertaintyMetrics::evaluate(&growth)?,
+    });
+    if let Some(empirical) = empirical {
+        let fitted: Vec<Vec<FrameOutcome>> = chunks
+            .iter()
+            .map(|w| outcomes(w, |i| empirical.prediction(i)))
+            .collect();
+        scores.push(MethodScore {
+            method: "empirical covariance",
+            metrics: UncertaintyMetrics::evaluate(&fitted)?,
+        });
+    }
+    let mut muse = Vec::with_capacity(chunks.len());
+    for group in chunks.chunks(32) {
+        let refs: Vec<&Window> = group.iter().collect();
+        for (window, predictions) in group.iter().zip(estimator.predict_batch(&refs)) {
+            muse.push(outcomes(window, |i| predictions[i]));
+        }
+    }
+    scores.push(MethodScore {
+        method: "MUSE",
+        metrics: UncertaintyMetrics::evaluate(&muse)?,
+    });
+    Ok(scores)
+}
+
+/// A Markdown table of `scores`: RMSE (m), GEO (rad), LL, ENCE, mean NEES
+/// and the 1/2/3-sigma coverage.
+pub fn markdown_table(scores: &[MethodScore]) -> String {
+    let mut text = String::from(
+        "| method | RMSE [m] | GEO [rad] | LL | ENCE | NEES | in 1/2/3 sigma |\n| --- | --- | --- | --- | --- | --- | --- |\n",
+    );
+    for score in scores {
+        let m = &score.metrics;
+        text.push_str(&format!(
+            "| {} | {:.4} | {:.4} | {:.2} | {:.3} | {:.2} | {:.2} / {:.2} / {:.2} |\n",
+            score.method,
+            m.translation_rmse_m,
+            m.mean_rotation_geodesic_rad,
+            m.mean_log_likelihood,
+            m.ence,
+            m.mean_nees,
+            m.coverage.one_sigma,
+            m.coverage.two_sigma,
+            m.coverage.three_sigma
+        ));
+    }
+    text
+}

@@ -1,0 +1,174 @@
+//! Running a trained MUSE: per-window Gaussians in physical units, and a
+//! whole corrected trajectory with its covariance.
+
+use std::path::Path;
+
+use burn::tensor::Device;
+use nalgebra::{Matrix6, Vector6};
+
+use super::flight::FlightRecord;
+use super::inputs::batch;
+use super::ldl::{LDL_DIM, covariance_from_ldl};
+use super::model::{Muse, MuseConfig};
+use super::train::{ModelDir, TrainError, load_model};
+use super::window::{WINDOW_FRAMES, Window, cut_window};
+use crate::lie::{SE3, se3};
+use crate::metrics::uncertainty::Gaussian6;
+
+/// A trained model ready to predict, on the CPU.
+pub struct MuseEstimator {
+    model: Muse,
+    config: MuseConfig,
+    device: Device,
+}
+
+impl MuseEstimator {
+    /// Loads the best weights of a model directory (`config.json` and
+    /// `model.safetensors`).
+    pub fn load(dir: &Path) -> Result<Self, TrainError> {
+        let dir = ModelDir::new(dir);
+        let device = Device::flex();
+        let (model, config) = load_model(&dir, &dir.best_weights(), &device)?;
+        Ok(Self {
+            model,
+            config,
+            device,
+        })
+    }
+
+    /// Wraps a model already in memory.
+    pub fn new(model: Muse, config: MuseConfig) -> Self {
+        Self {
+            model,
+            config,
+            device: Device::flex(),
+        }
+    }
+
+    /// The model's configuration.
+    pub fn config(&self) -> &MuseConfig {
+        &self.config
+    }
+
+    /// The predicted Gaussian over each frame's error `xi` (`[rho; phi]`,
+    /// m and rad, the window's re-anchored VIO world) for each window.
+    ///
+    /// # Panics
+    /// When `windows` is empty or the windows differ in length.
+    pub fn predict_batch(&self, windows: &[&Window]) -> Vec<Vec<Gaussian6>> {
+        let input = batch(windows, &self.config.normalisation, &self.device).input;
+        let output = self.model.forward(&input);
+        let frames = windows[0].len();
+        let means = output
+            .mean
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap_or_default();
+        let ldl = output
+            .ldl
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap_or_default();
+        let scale = Vector6::from(self.config.normalisation.target_scale);
+        let scale_matrix = Matrix6::from_diagonal(&scale);
+        (0..windows.len())
+            .map(|w| {
+                (0..frames)
+                    .map(|i| {
+                        let at = w * frames + i;
+                        let mean = Vector6::from_fn(|k, _| f64::from(means[at * 6 + k]) * scale[k]);
+                        let normalised =
+                            covariance_from_ldl(&ldl[at * LDL_DIM..(at + 1) * LDL_DIM]);
+                        Gaussian6 {
+                            mean,
+                            covariance: scale_matrix * normalised * scale_matrix,
+                        }
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
+    /// [`Self::predict_batch`] of one window.
+    pub fn predict(&self, window: &Window) -> Vec<Gaussian6> {
+        self.predict_batch(&[window]).remove(0)
+    }
+}
+
+/// A corrected pose and its covariance.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CorrectedPose {
+    /// Frame time, ns.
+    pub timestamp_ns: i64,
+    /// `world_from_body`, the VIO's world.
+    pub world_from_body: SE3,
+    /// Covariance of its error (left, world frame, `[rho; phi]`), grown
+    /// from the flight's first frame.
+    pub covariance: Matrix6<f64>,
+}
+
+/// Start frames of the windows that tile a flight of `frames` frames for a
+/// whole-trajectory correction: each window starts on the last frame of the
+/// one before (where it is anchored), and a last window is aligned to the
+/// end when the tiling does not reach it.
+pub fn tiling_starts(frames: usize) -> Vec<usize> {
+    if frames < WINDOW_FRAMES {
+        return Vec::new();
+    }
+    let last = frames - WINDOW_FRAMES;
+    let mut starts: Vec<usize> = (0..=last).step_by(WINDOW_FRAMES - 1).collect();
+    if starts.last() != Some(&last) {
+        starts.push(last);
+    }
+    starts
+}
+
+/// The whole flight corrected by MUSE: windows tile the flight
+/// ([`tiling_starts`]); frame `i` of a window anchored at frame `s` becomes
+/// `C_s T_hat_s^-1 exp(mu_i) T_hat_i`, with `C_s` the corrected anchor, and
+/// its covariance `Sigma_s + Ad(C_s T_hat_s^-1) Sigma_i Ad^T` (the anchor's
+/// left error carries over unchanged; the window's error is moved into the
+/// corrected world). The first frame is kept as the VIO has it, with zero
+/// covariance. Empty when the flight is shorter than one window.
+pub fn correct_flight(estimator: &MuseEstimator, flight: &FlightRecord) -> Vec<CorrectedPose> {
+    let mut corrected: Vec<CorrectedPose> = Vec::with_capacity(flight.frames.len());
+    for start in tiling_starts(flight.frames.len()) {
+        let window = cut_window(flight, start, WINDOW_FRAMES);
+        let predictions = estimator.predict(&window);
+        if corrected.is_empty() {
+            let first = &flight.frames[0];
+            corrected.push(CorrectedPose {
+                timestamp_ns: first.timestamp_ns,
+                world_from_body: first.world_from_body_vio,
+                covariance: Matrix6::zeros(),
+            });
+        }
+        let anchor = corrected[start].clone();
+        let corrected_from_vio = anchor.world_from_body * window.world_from_body_vio[0].inverse();
+        let adjoint = se3::adjoint(&corrected_from_vio);
+        for (i, prediction) in predictions.iter().enumerate().skip(corrected.len() - start) {
+            corrected.push(CorrectedPose {
+                timestamp_ns: window.timestamps_ns[i],
+                world_from_body: corrected_from_vio
+                    * se3::exp(&prediction.mean)
+                    * window.world_from_body_vio[i],
+                covariance: anchor.covariance
+                    + adjoint * prediction.covariance * adjoint.transpose(),
+            });
+        }
+    }
+    corrected
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tiling_covers_every_frame_once_with_shared_anchors() {
+        assert!(tiling_starts(99).is_empty());
+        assert_eq!(tiling_starts(100), vec![0]);
+        assert_eq!(tiling_starts(199), vec![0, 99]);
+        assert_eq!(tiling_starts(250), vec![0, 99, 150]);
+    }
+}
