@@ -116,18 +116,22 @@ pub struct TrainOptions {
 }
 
 impl Default for TrainOptions {
-    /// The defaults used for the shipped model. The paper's learning rates
-    /// (1e-6 mean, 1e-4 covariance, batch 128 for about an hour on four
-    /// GPUs) move the mean too slowly for a few hundred steps on a CPU; with
-    /// zero-initialised decoders 3e-4 for the mean and 1e-3 for the rest
-    /// train stably here.
+    /// The defaults used for the shipped model. The mean's learning rate is
+    /// 1/30 of the rest's, near the paper's ratio (1e-6 mean, 1e-4
+    /// covariance, batch 128 for an hour on four GPUs): a first run here
+    /// with 3e-4 / 1e-3 for 4 epochs fitted the training flights' drift
+    /// (validation loss 49-112) and corrected held-out flights the wrong
+    /// way (RMSE 1.1-1.5x the raw VIO's). The rest's rate is a third of
+    /// that run's; neither was tuned further (an epoch is about 3.5 minutes
+    /// here). Two epochs: with these rates the validation loss was lowest
+    /// after the first (17.1, then 66.0), and the best epoch is kept.
     fn default() -> Self {
         Self {
-            epochs: 8,
+            epochs: 2,
             batch_size: 32,
             window_stride: 10,
-            learning_rate_mean: 3e-4,
-            learning_rate_rest: 1e-3,
+            learning_rate_mean: 1e-5,
+            learning_rate_rest: 3e-4,
             weight_decay: 1e-4,
             gradient_clip_norm: 1.0,
             validation_every: 5,

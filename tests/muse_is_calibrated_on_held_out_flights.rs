@@ -1,0 +1,117 @@
+//! The shipped MUSE model (`models/muse-default`, trained on
+//! `scenarios/suites/muse_train.toml`) on the held-out flights of
+//! `scenarios/suites/muse_test.toml` (seeds and fault windows never used in
+//! training): flown, rendered and run through the toy VIO here, then scored
+//! on 100-frame chunks every 50 frames against the baselines.
+
+use std::path::Path;
+
+use muse_estimator::muse::evaluation::{
+    EmpiricalCovariances, MethodScore, evaluation_chunks, markdown_table, score_methods,
+};
+use muse_estimator::muse::flight::{FlightRecord, load_flight};
+use muse_estimator::muse::predict::MuseEstimator;
+use muse_estimator::muse::train::{ModelDir, read_json};
+use muse_estimator::vio::odometry::VioParams;
+use muse_scenarios::generate::generate;
+use muse_scenarios::suite::Suite;
+
+const MODEL: &str = "models/muse-default";
+
+fn held_out_flights() -> Vec<FlightRecord> {
+    let suite =
+        Suite::load(Path::new("scenarios/suites/muse_test.toml")).unwrap_or_else(|e| panic!("{e}"));
+    let dir = tempfile::tempdir().expect("temporary folder");
+    let runs = suite.scenarios();
+    assert!(
+        runs.len() >= 6,
+        "the held-out suite has {} runs",
+        runs.len()
+    );
+    runs.iter()
+        .map(|(name, scenario)| {
+            let run = dir.path().join(name);
+            generate(scenario, &run, false, &mut |_| {})
+                .unwrap_or_else(|e| panic!("generate {name}: {e}"));
+            load_flight(&run, &VioParams::default(), &mut |_, _| {})
+                .unwrap_or_else(|e| panic!("VIO on {name}: {e}"))
+        })
+        .collect()
+}
+
+fn score<'a>(method: &str, scores: &'a [MethodScore]) -> &'a MethodScore {
+    scores
+        .iter()
+        .find(|s| s.method == method)
+        .unwrap_or_else(|| panic!("no {method} row"))
+}
+
+#[test]
+fn muse_is_better_calibrated_than_the_baselines_and_does_no_harm() {
+    let estimator = MuseEstimator::load(Path::new(MODEL)).unwrap_or_else(|e| panic!("{e}"));
+    let empirical: EmpiricalCovariances =
+        read_json(&ModelDir::new(MODEL).empirical()).unwrap_or_else(|e| panic!("{e}"));
+    let flights = held_out_flights();
+    let (faulted, clean): (Vec<&FlightRecord>, Vec<&FlightRecord>) = flights
+        .iter()
+        .partition(|f| f.frames.iter().any(|frame| frame.fault_active));
+    assert!(!faulted.is_empty() && !clean.is_empty());
+    let mut results = Vec::new();
+    for (subset, flights) in [
+        ("all", flights.iter().collect::<Vec<_>>()),
+        ("clean", clean),
+        ("faulted", faulted),
+    ] {
+        let chunks = evaluation_chunks(&flights);
+        assert!(chunks.len() >= 10, "{subset}: {} chunks", chunks.len());
+        let scores =
+            score_methods(&estimator, Some(&empirical), &chunks).unwrap_or_else(|e| panic!("{e}"));
+        println!(
+            "{subset} held-out flights, {} chunks:\n{}",
+            chunks.len(),
+            markdown_table(&scores)
+        );
+        results.push((subset, scores));
+    }
+    let [(_, all), (_, clean), (_, faulted)] = &results[..] else {
+        unreachable!("three subsets")
+    };
+    let muse = score("MUSE", all);
+    let filter = score("raw VIO + filter covariance", all);
+    let empirical = score("empirical covariance", all);
+    assert!(
+        muse.metrics.ence < filter.metrics.ence && muse.metrics.ence < empirical.metrics.ence,
+        "ENCE: MUSE {} filter {} empirical {}",
+        muse.metrics.ence,
+        filter.metrics.ence,
+        empirical.metrics.ence
+    );
+    assert!(
+        muse.metrics.mean_log_likelihood > empirical.metrics.mean_log_likelihood,
+        "LL: MUSE {} empirical {}",
+        muse.metrics.mean_log_likelihood,
+        empirical.metrics.mean_log_likelihood
+    );
+    // Calibrated: the chunks' mean NEES near its expectation of 6.
+    assert!(
+        (4.0..9.0).contains(&muse.metrics.mean_nees),
+        "mean NEES {}",
+        muse.metrics.mean_nees
+    );
+    let ratio = |scores: &[MethodScore]| {
+        score("MUSE", scores).metrics.translation_rmse_m
+            / score("raw VIO + filter covariance", scores)
+                .metrics
+                .translation_rmse_m
+    };
+    let (clean_ratio, faulted_ratio) = (ratio(clean), ratio(faulted));
+    println!("translation RMSE MUSE / raw VIO: clean {clean_ratio:.3}, faulted {faulted_ratio:.3}");
+    assert!(
+        clean_ratio <= 1.02,
+        "MUSE makes clean flights worse: {clean_ratio:.3} x raw"
+    );
+    assert!(
+        faulted_ratio <= 1.02,
+        "MUSE makes faulted flights worse: {faulted_ratio:.3} x raw"
+    );
+}
