@@ -360,6 +360,66 @@ fn fault_active(faults: &[FaultRecord], timestamp_ns: i64) -> bool {
         .any(|f| f.start_ns <= timestamp_ns && timestamp_ns < f.end_ns)
 }
 
+/// Largest time between a camera frame and an external VIO pose taken for
+/// it, ns.
+pub const EXTERNAL_MATCH_NS: i64 = 5_000_000;
+
+/// The pose in `poses` (sorted by time) nearest to `t`, if within
+/// [`EXTERNAL_MATCH_NS`].
+fn nearest_pose(poses: &[PoseStamped], t: i64) -> Option<usize> {
+    let after = poses.partition_point(|p| p.timestamp_ns < t);
+    [after.checked_sub(1), Some(after)]
+        .into_iter()
+        .flatten()
+        .filter(|&k| k < poses.len() && (poses[k].timestamp_ns - t).abs() <= EXTERNAL_MATCH_NS)
+        .min_by_key(|&k| (poses[k].timestamp_ns - t).abs())
+}
+
+/// `flight` with another VIO's poses (and covariances, MUSE convention) in
+/// place of the toy VIO's: the plugin use of MUSE on any VIO. Each frame
+/// takes the pose nearest in time within 5 ms and keeps its sensor
+/// features; frames without one are dropped. Without covariances the
+/// covariance is zero (a constant input; the filter-covariance baseline is
+/// then meaningless). A covariance is matched by its pose's timestamp.
+pub fn with_external_estimates(
+    flight: &FlightRecord,
+    poses: &[PoseStamped],
+    covariances: Option<&[PoseCovariance]>,
+) -> Result<FlightRecord, FlightLoadError> {
+    let mut poses = poses.to_vec();
+    poses.sort_by_key(|p| p.timestamp_ns);
+    let frames: Vec<FrameRecord> = flight
+        .frames
+        .iter()
+        .filter_map(|frame| {
+            let pose = &poses[nearest_pose(&poses, frame.timestamp_ns)?];
+            let covariance = match covariances {
+                Some(all) => {
+                    all.iter()
+                        .find(|c| c.timestamp_ns == pose.timestamp_ns)?
+                        .covariance
+                }
+                None => Matrix6::zeros(),
+            };
+            Some(FrameRecord {
+                world_from_body_vio: pose.world_from_body,
+                vio_covariance: covariance,
+                ..frame.clone()
+            })
+        })
+        .collect();
+    if frames.is_empty() {
+        return Err(FlightLoadError::NoMatchingPoses {
+            poses: poses.len(),
+            frames: flight.frames.len(),
+        });
+    }
+    Ok(FlightRecord {
+        name: flight.name.clone(),
+        frames,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use nalgebra::{UnitQuaternion, Vector3};
@@ -547,64 +607,54 @@ mod tests {
         assert_eq!(flight_name(&inside).unwrap(), "square");
         assert!(flight_name(Path::new("/")).is_err());
     }
-}
 
-/// Largest time between a camera frame and an external VIO pose taken for
-/// it, ns.
-pub const EXTERNAL_MATCH_NS: i64 = 5_000_000;
-
-/// The pose in `poses` (sorted by time) nearest to `t`, if within
-/// [`EXTERNAL_MATCH_NS`].
-fn nearest_pose(poses: &[PoseStamped], t: i64) -> Option<usize> {
-    let after = poses.partition_point(|p| p.timestamp_ns < t);
-    [after.checked_sub(1), Some(after)]
-        .into_iter()
-        .flatten()
-        .filter(|&k| k < poses.len() && (poses[k].timestamp_ns - t).abs() <= EXTERNAL_MATCH_NS)
-        .min_by_key(|&k| (poses[k].timestamp_ns - t).abs())
-}
-
-/// `flight` with another VIO's poses (and covariances, MUSE convention) in
-/// place of the toy VIO's: the plugin use of MUSE on any VIO. Each frame
-/// takes the pose nearest in time within 5 ms and keeps its sensor
-/// features; frames without one are dropped. Without covariances the
-/// covariance is zero (a constant input; the filter-covariance baseline is
-/// then meaningless). A covariance is matched by its pose's timestamp.
-pub fn with_external_estimates(
-    flight: &FlightRecord,
-    poses: &[PoseStamped],
-    covariances: Option<&[PoseCovariance]>,
-) -> Result<FlightRecord, FlightLoadError> {
-    let mut poses = poses.to_vec();
-    poses.sort_by_key(|p| p.timestamp_ns);
-    let frames: Vec<FrameRecord> = flight
-        .frames
-        .iter()
-        .filter_map(|frame| {
-            let pose = &poses[nearest_pose(&poses, frame.timestamp_ns)?];
-            let covariance = match covariances {
-                Some(all) => {
-                    all.iter()
-                        .find(|c| c.timestamp_ns == pose.timestamp_ns)?
-                        .covariance
-                }
-                None => Matrix6::zeros(),
-            };
-            Some(FrameRecord {
-                world_from_body_vio: pose.world_from_body,
-                vio_covariance: covariance,
-                ..frame.clone()
+    #[test]
+    fn external_poses_replace_the_vio_by_nearest_time_and_unmatched_frames_are_dropped() {
+        let flight = crate::muse::synthetic::mis_scaled_flight("ext", 4, 0.0, 0.0, 1);
+        let shifted = |k: usize, offset_ns: i64| PoseStamped {
+            timestamp_ns: flight.frames[k].timestamp_ns + offset_ns,
+            world_from_body: SE3::translation(k as f64, 0.0, 0.0),
+        };
+        // Frame 1 has none within 5 ms; frame 3's is 4 ms late.
+        let poses = vec![
+            shifted(3, 4_000_000),
+            shifted(0, 0),
+            shifted(1, 6_000_000),
+            shifted(2, -1_000_000),
+        ];
+        let covariances: Vec<PoseCovariance> = poses
+            .iter()
+            .map(|p| PoseCovariance {
+                timestamp_ns: p.timestamp_ns,
+                covariance: Matrix6::identity() * p.world_from_body.translation.x,
             })
-        })
-        .collect();
-    if frames.is_empty() {
-        return Err(FlightLoadError::NoMatchingPoses {
-            poses: poses.len(),
-            frames: flight.frames.len(),
-        });
+            .collect();
+        let replaced =
+            with_external_estimates(&flight, &poses, Some(&covariances)).expect("matches");
+        let kept: Vec<i64> = replaced.frames.iter().map(|f| f.timestamp_ns).collect();
+        assert_eq!(
+            kept,
+            vec![
+                flight.frames[0].timestamp_ns,
+                flight.frames[2].timestamp_ns,
+                flight.frames[3].timestamp_ns
+            ]
+        );
+        assert_eq!(replaced.frames[2].world_from_body_vio.translation.x, 3.0);
+        assert_eq!(replaced.frames[2].vio_covariance, Matrix6::identity() * 3.0);
+        assert_eq!(
+            replaced.frames[1].world_from_body_true,
+            flight.frames[2].world_from_body_true
+        );
+        let without = with_external_estimates(&flight, &poses, None).expect("matches");
+        assert_eq!(without.frames[0].vio_covariance, Matrix6::zeros());
+        let far = vec![shifted(0, 25_000_000)];
+        assert!(matches!(
+            with_external_estimates(&flight, &far, None),
+            Err(FlightLoadError::NoMatchingPoses {
+                poses: 1,
+                frames: 4
+            })
+        ));
     }
-    Ok(FlightRecord {
-        name: flight.name.clone(),
-        frames,
-    })
 }

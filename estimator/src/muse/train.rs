@@ -647,4 +647,79 @@ mod tests {
         // the translation (about half) can be learnt.
         assert!(after[0] < -1.0, "L_geo {}", after[0]);
     }
+
+    #[test]
+    fn training_writes_a_model_directory_that_resumes_where_it_stopped() {
+        let flights = [
+            mis_scaled_flight("a", 130, 0.05, 0.002, 1),
+            mis_scaled_flight("b", 130, 0.03, 0.002, 2),
+        ];
+        let dir = tempfile::tempdir().expect("temporary folder");
+        let model_dir = ModelDir::new(dir.path().join("model"));
+        let spec = ModelSpec {
+            mode: MuseMode::NonZeroMean,
+            layout: TokenLayout::Concatenated,
+            modalities: Modalities::ALL,
+        };
+        let options = TrainOptions {
+            epochs: 1,
+            validation_every: 2,
+            ..TrainOptions::default()
+        };
+        let first = train(
+            &flights,
+            spec,
+            options.clone(),
+            &model_dir,
+            false,
+            &mut |_| {},
+        )
+        .expect("first epoch");
+        assert_eq!(first.training_flights, vec!["a".to_string()]);
+        assert_eq!(first.validation_flights, vec!["b".to_string()]);
+        for path in [
+            model_dir.config(),
+            model_dir.best_weights(),
+            model_dir.last_weights(),
+            model_dir.state(),
+            model_dir.empirical(),
+        ] {
+            assert!(path.exists(), "{} missing", path.display());
+        }
+        let mut state: TrainingState = read_json(&model_dir.state()).expect("training.json");
+        state.options.epochs = 2;
+        write_json(&model_dir.state(), &state).expect("training.json");
+        let resumed =
+            train(&flights, spec, options, &model_dir, true, &mut |_| {}).expect("resumed");
+        assert_eq!(resumed.history.len(), 2);
+        assert_eq!(
+            resumed.history[0], first.history[0],
+            "the first epoch is kept, not redone"
+        );
+        assert!(resumed.history[1].validation_loss.is_finite());
+        let (_, config) = load_model(&model_dir, &model_dir.best_weights(), &Device::flex())
+            .expect("best weights load");
+        assert_eq!(config.mode, MuseMode::NonZeroMean);
+    }
+
+    #[test]
+    fn one_flight_is_refused_before_anything_is_written() {
+        let dir = tempfile::tempdir().expect("temporary folder");
+        let model_dir = ModelDir::new(dir.path().join("model"));
+        let spec = ModelSpec {
+            mode: MuseMode::ZeroMean,
+            layout: TokenLayout::Interleaved,
+            modalities: Modalities::ALL,
+        };
+        let error = train(
+            &[mis_scaled_flight("only", 130, 0.0, 0.001, 1)],
+            spec,
+            TrainOptions::default(),
+            &model_dir,
+            false,
+            &mut |_| {},
+        );
+        assert!(matches!(error, Err(TrainError::TooFewFlights(1))));
+        assert!(!model_dir.path().exists());
+    }
 }
