@@ -32,7 +32,7 @@ use muse_estimator::muse::train::{
 use muse_estimator::muse::window::WINDOW_FRAMES;
 use muse_estimator::vio::odometry::VioParams;
 
-use crate::odometry::load_params;
+use crate::odometry::{load_params, write_atomically};
 
 #[derive(Args)]
 pub struct DatasetArgs {
@@ -353,7 +353,10 @@ pub fn run_eval_command(args: &EvalArgs) -> Result<()> {
         for flight in &flights {
             write_corrected(out, flight, &correct_flight(&estimator, flight))?;
         }
-        write_atomically(&out.join("metrics.md"), table.as_bytes())?;
+        let metrics = out.join("metrics.md");
+        write_atomically(&metrics, |path| {
+            std::fs::write(path, &table).with_context(|| format!("writing {}", metrics.display()))
+        })?;
         println!(
             "wrote corrected trajectories, covariances and metrics.md to {}",
             out.display()
@@ -379,31 +382,12 @@ fn write_corrected(out: &Path, flight: &FlightRecord, corrected: &[CorrectedPose
         })
         .collect();
     let tum = out.join(format!("{}.tum", flight.name));
-    let staged =
-        tempfile::NamedTempFile::new_in(out).context("a temporary file beside the output")?;
-    write_tum(staged.path(), &poses).with_context(|| format!("writing {}", tum.display()))?;
-    staged
-        .persist(&tum)
-        .with_context(|| format!("writing {}", tum.display()))?;
+    write_atomically(&tum, |path| {
+        write_tum(path, &poses).with_context(|| format!("writing {}", tum.display()))
+    })?;
     let cov = out.join(format!("{}_cov.csv", flight.name));
-    let staged =
-        tempfile::NamedTempFile::new_in(out).context("a temporary file beside the output")?;
-    write_covariance_csv(staged.path(), &covariances)
-        .with_context(|| format!("writing {}", cov.display()))?;
-    staged
-        .persist(&cov)
-        .with_context(|| format!("writing {}", cov.display()))?;
-    Ok(())
-}
-
-fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
-    let dir = path.parent().unwrap_or(Path::new("."));
-    let mut staged =
-        tempfile::NamedTempFile::new_in(dir).context("a temporary file beside the output")?;
-    std::io::Write::write_all(&mut staged, bytes)
-        .with_context(|| format!("writing {}", path.display()))?;
-    staged
-        .persist(path)
-        .with_context(|| format!("writing {}", path.display()))?;
-    Ok(())
+    write_atomically(&cov, |path| {
+        write_covariance_csv(path, &covariances)
+            .with_context(|| format!("writing {}", cov.display()))
+    })
 }

@@ -70,7 +70,7 @@ pub(crate) fn load_params(path: Option<&Path>) -> Result<VioParams> {
 
 /// Writes a file through a temporary sibling renamed into place, so that a
 /// failed or interrupted write leaves any previous file whole.
-fn write_atomically(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+pub(crate) fn write_atomically(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
     let folder = match path.parent() {
         Some(parent) if !parent.as_os_str().is_empty() => parent,
         _ => Path::new("."),

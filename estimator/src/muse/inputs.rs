@@ -105,6 +105,13 @@ fn standardise(values: &[f32], mean: &[f32], std: &[f32], out: &mut Vec<f32>) {
     }
 }
 
+/// `(x - mean) / std` of one row.
+pub(super) fn standardised(values: &[f32], mean: &[f32], std: &[f32]) -> Vec<f32> {
+    let mut out = Vec::with_capacity(values.len());
+    standardise(values, mean, std, &mut out);
+    out
+}
+
 /// A batch ready for the network: inputs and the normalised targets.
 #[derive(Debug, Clone)]
 pub struct Batch {

@@ -24,9 +24,12 @@ use burn::tensor::{Device, Tensor, s};
 use serde::{Deserialize, Serialize};
 
 use super::flight::IMAGE_STATISTICS_DIM;
-use super::ldl::LDL_DIM;
+use nalgebra::{Matrix6, Vector6};
+
+use super::ldl::{LDL_DIM, covariance_from_ldl};
 use super::mamba::{Mamba, MambaConfig};
 use super::window::{IMU_FEATURE_DIM, ODOMETRY_FEATURE_DIM, SKIP_FEATURE_DIM};
+use crate::metrics::uncertainty::Gaussian6;
 
 /// What the network predicts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -113,6 +116,19 @@ pub struct Normalisation {
     /// The L_geo weighting `P` (DPC-Net): the inverse covariance of the
     /// normalised training errors, row-major 6x6.
     pub precision: Vec<f64>,
+}
+
+impl Normalisation {
+    /// The Gaussian over `xi` in physical units (m, rad) of one frame's
+    /// network outputs: the normalised mean (6) and LDL parameters (21).
+    pub fn physical_gaussian(&self, mean: &[f32], ldl: &[f32]) -> Gaussian6 {
+        let scale = Vector6::from(self.target_scale);
+        let scale_matrix = Matrix6::from_diagonal(&scale);
+        Gaussian6 {
+            mean: Vector6::from_fn(|k, _| f64::from(mean[k]) * scale[k]),
+            covariance: scale_matrix * covariance_from_ldl(ldl) * scale_matrix,
+        }
+    }
 }
 
 /// The network's sizes and switches, saved beside its weights.

@@ -4,11 +4,11 @@
 use std::path::Path;
 
 use burn::tensor::Device;
-use nalgebra::{Matrix6, Vector6};
+use nalgebra::Matrix6;
 
 use super::flight::FlightRecord;
 use super::inputs::batch;
-use super::ldl::{LDL_DIM, covariance_from_ldl};
+use super::ldl::LDL_DIM;
 use super::model::{Muse, MuseConfig};
 use super::train::{ModelDir, TrainError, load_model};
 use super::window::{WINDOW_FRAMES, Window, cut_window};
@@ -69,20 +69,15 @@ impl MuseEstimator {
             .into_data()
             .try_to_vec::<f32>()
             .unwrap_or_default();
-        let scale = Vector6::from(self.config.normalisation.target_scale);
-        let scale_matrix = Matrix6::from_diagonal(&scale);
+        let normalisation = &self.config.normalisation;
         (0..windows.len())
             .map(|w| {
-                (0..frames)
-                    .map(|i| {
-                        let at = w * frames + i;
-                        let mean = Vector6::from_fn(|k, _| f64::from(means[at * 6 + k]) * scale[k]);
-                        let normalised =
-                            covariance_from_ldl(&ldl[at * LDL_DIM..(at + 1) * LDL_DIM]);
-                        Gaussian6 {
-                            mean,
-                            covariance: scale_matrix * normalised * scale_matrix,
-                        }
+                (w * frames..(w + 1) * frames)
+                    .map(|at| {
+                        normalisation.physical_gaussian(
+                            &means[at * 6..(at + 1) * 6],
+                            &ldl[at * LDL_DIM..(at + 1) * LDL_DIM],
+                        )
                     })
                     .collect()
             })

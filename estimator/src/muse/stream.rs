@@ -13,18 +13,16 @@
 //! every [`super::window::WINDOW_FRAMES`] frames (or sooner) to keep the
 //! inputs in the range the model was trained on.
 
-use burn::module::Param;
-use burn::nn::Linear;
-use burn::tensor::Tensor;
-use nalgebra::{Matrix6, Vector6};
-
 use super::flight::FrameRecord;
-use super::ldl::{LDL_DIM, covariance_from_ldl};
+use super::inputs::standardised;
 use super::mamba::{CONV_KERNEL, MambaBlock};
 use super::model::{Decoder, Encoder, Muse, MuseConfig, Normalisation, TokenLayout};
 use super::scan::kernel::exp_nonpositive;
 use super::window::{SKIP_FEATURE_DIM, odometry_features, relative_covariance};
 use crate::metrics::uncertainty::Gaussian6;
+use burn::module::Param;
+use burn::nn::Linear;
+use burn::tensor::Tensor;
 
 /// Why a model cannot stream.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -301,15 +299,6 @@ fn run_token(blocks: &[BlockWeights], states: &mut [BlockState], token: Vec<f32>
     x
 }
 
-fn standardise(values: &[f32], mean: &[f32], std: &[f32]) -> Vec<f32> {
-    values
-        .iter()
-        .zip(mean)
-        .zip(std)
-        .map(|((x, m), s)| (x - m) / s)
-        .collect()
-}
-
 impl MuseStream {
     /// A stream of `model`, which must use the interleaved layout.
     pub fn new(model: &Muse, config: &MuseConfig) -> Result<Self, StreamError> {
@@ -351,7 +340,7 @@ impl MuseStream {
         let anchor = self.anchor.get_or_insert_with(|| frame.clone()).clone();
         let n = &self.normalisation;
         let covariance = relative_covariance(&frame.vio_covariance, &anchor.vio_covariance);
-        let odometry = standardise(
+        let odometry = standardised(
             &odometry_features(frame, &anchor, &covariance),
             &n.odometry_mean,
             &n.odometry_std,
@@ -360,9 +349,12 @@ impl MuseStream {
         let inputs = [
             (
                 &self.image,
-                standardise(&frame.image_statistics, &n.image_mean, &n.image_std),
+                standardised(&frame.image_statistics, &n.image_mean, &n.image_std),
             ),
-            (&self.imu, standardise(&imu_values, &n.imu_mean, &n.imu_std)),
+            (
+                &self.imu,
+                standardised(&imu_values, &n.imu_mean, &n.imu_std),
+            ),
             (&self.odometry, odometry.clone()),
         ];
         let mut hidden = Vec::new();
@@ -372,7 +364,6 @@ impl MuseStream {
             }
         }
         let features = self.final_norm.apply(&hidden);
-        let scale = Vector6::from(n.target_scale);
         let mean = match &self.mean {
             Some((decoder, skip)) => {
                 let mut mean = decoder.apply(&features);
@@ -381,17 +372,11 @@ impl MuseStream {
                         .zip(skip.apply(&odometry[..SKIP_FEATURE_DIM]))
                         .for_each(|(m, s)| *m += s);
                 }
-                Vector6::from_fn(|k, _| f64::from(mean[k]) * scale[k])
+                mean
             }
-            None => Vector6::zeros(),
+            None => vec![0.0; 6],
         };
-        let ldl = self.covariance.apply(&features);
-        let scale_matrix = Matrix6::from_diagonal(&scale);
-        let normalised = covariance_from_ldl(&ldl[..LDL_DIM]);
-        Gaussian6 {
-            mean,
-            covariance: scale_matrix * normalised * scale_matrix,
-        }
+        n.physical_gaussian(&mean, &self.covariance.apply(&features))
     }
 }
 
@@ -399,6 +384,7 @@ impl MuseStream {
 mod tests {
     use super::*;
     use crate::muse::inputs::fit_normalisation;
+    use crate::muse::ldl::LDL_DIM;
     use crate::muse::mamba::MambaConfig;
     use crate::muse::model::{Modalities, MuseMode};
     use crate::muse::predict::MuseEstimator;

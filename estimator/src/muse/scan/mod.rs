@@ -26,7 +26,8 @@ use burn::tensor::{Shape, Tensor, TensorData};
 
 use kernel::{ScanInputs, ScanShape};
 
-/// The six inputs of a scan as backend primitives (layouts in [`kernel`]).
+/// The six inputs of a scan as backend primitives (layouts in [`kernel`]);
+/// also their gradients, in the same layouts.
 #[derive(ExtensionType)]
 pub struct ScanTensors<B: Backend> {
     /// `u`, `[batch, length, channels]`.
@@ -43,23 +44,6 @@ pub struct ScanTensors<B: Backend> {
     pub d: FloatTensor<B>,
 }
 
-/// The gradients of a scan's inputs, same layouts as [`ScanTensors`].
-#[derive(ExtensionType)]
-pub struct ScanTensorGradients<B: Backend> {
-    /// d loss / d u.
-    pub u: FloatTensor<B>,
-    /// d loss / d delta.
-    pub delta: FloatTensor<B>,
-    /// d loss / d A.
-    pub a: FloatTensor<B>,
-    /// d loss / d B.
-    pub b: FloatTensor<B>,
-    /// d loss / d C.
-    pub c: FloatTensor<B>,
-    /// d loss / d D.
-    pub d: FloatTensor<B>,
-}
-
 /// A backend that can run the selective scan.
 #[backend_extension(Flex, Autodiff)]
 pub trait SelectiveScanBackend: Backend {
@@ -70,7 +54,7 @@ pub trait SelectiveScanBackend: Backend {
     fn selective_scan_backward(
         #[extension_type] inputs: ScanTensors<Self>,
         grad_y: FloatTensor<Self>,
-    ) -> ScanTensorGradients<Self>;
+    ) -> ScanTensors<Self>;
 }
 
 /// An `f32` Flex tensor's values in row-major order.
@@ -141,7 +125,7 @@ impl SelectiveScanBackend for Flex {
     fn selective_scan_backward(
         inputs: ScanTensors<Self>,
         grad_y: FloatTensor<Self>,
-    ) -> ScanTensorGradients<Self> {
+    ) -> ScanTensors<Self> {
         let shapes = [
             &inputs.u,
             &inputs.delta,
@@ -154,7 +138,7 @@ impl SelectiveScanBackend for Flex {
         let values = FlexScanInputs::new(&inputs);
         let grads = kernel::selective_scan_backward(&values.borrow(), &flex_values(&grad_y));
         let [u, delta, a, b, c, d] = shapes;
-        ScanTensorGradients {
+        ScanTensors {
             u: flex_tensor(grads.u, u),
             delta: flex_tensor(grads.delta, delta),
             a: flex_tensor(grads.a, a),
@@ -247,7 +231,7 @@ impl<B: Backend + SelectiveScanBackend, C: CheckpointStrategy> SelectiveScanBack
     fn selective_scan_backward(
         inputs: ScanTensors<Self>,
         grad_y: FloatTensor<Self>,
-    ) -> ScanTensorGradients<Self> {
+    ) -> ScanTensors<Self> {
         let ScanTensors {
             u,
             delta,
@@ -265,7 +249,7 @@ impl<B: Backend + SelectiveScanBackend, C: CheckpointStrategy> SelectiveScanBack
             d: d.into_primitive(),
         };
         let g = B::selective_scan_backward(inner, grad_y.into_primitive());
-        ScanTensorGradients {
+        ScanTensors {
             u: Self::from_inner(g.u),
             delta: Self::from_inner(g.delta),
             a: Self::from_inner(g.a),
