@@ -6,12 +6,16 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 
 use burn::tensor::Device;
+use muse_estimator::data::GrayImage;
+use muse_estimator::muse::encoders::FeatureEncoders;
+use muse_estimator::muse::encoders::inertial::{INERTIAL_WINDOW_SAMPLES, ImuWindow};
+use muse_estimator::muse::encoders::keypoint::Thumbnail;
 use muse_estimator::muse::inputs::{batch, fit_normalisation};
-use muse_estimator::muse::model::{Modalities, MuseConfig, MuseMode, TokenLayout};
+use muse_estimator::muse::model::{Modalities, ModelSpec, MuseConfig, MuseMode, TokenLayout};
 use muse_estimator::muse::stream::MuseStream;
 use muse_estimator::muse::synthetic::mis_scaled_flight;
 use muse_estimator::muse::train::{TrainOptions, Trainer, windows_of};
-use muse_estimator::muse::window::{WINDOW_FRAMES, Window};
+use muse_estimator::muse::window::{StreamInputs, WINDOW_FRAMES, Window};
 use muse_estimator::vio::odometry::{ImuFeed, Vio, VioParams};
 use muse_scenarios::generate::generate;
 use muse_scenarios::runner::vio_calibration;
@@ -151,12 +155,17 @@ pub fn bench_vio(scenario: &Scenario, repeats: usize) -> Result<()> {
 /// paper-sized model for them.
 fn synthetic_windows(count: usize) -> (Vec<Window>, MuseConfig) {
     let flight = mis_scaled_flight("bench", WINDOW_FRAMES + count, 0.05, 0.002, 1);
-    let windows = windows_of(&[&flight], WINDOW_FRAMES, 1);
+    let spec = ModelSpec {
+        mode: MuseMode::NonZeroMean,
+        layout: TokenLayout::Concatenated,
+        modalities: Modalities::ALL,
+        inputs: StreamInputs::PRETRAINED,
+    };
+    let windows = windows_of(&[&flight], WINDOW_FRAMES, 1, spec.inputs);
     let config = MuseConfig::paper(
-        MuseMode::NonZeroMean,
-        TokenLayout::Concatenated,
-        Modalities::ALL,
-        fit_normalisation(&windows),
+        spec,
+        fit_normalisation(&windows, spec.inputs),
+        "bench".into(),
     );
     (windows, config)
 }
@@ -237,6 +246,54 @@ pub fn bench_inference(repeats: usize) -> Result<()> {
         "muse streaming update (interleaved layout, one frame = 3 tokens), one thread, median of {}: {:.3} ms",
         update_s.len(),
         1e3 * median(update_s)
+    );
+    bench_encoders(&one_thread, repeats)
+}
+
+/// Times the frozen encoders' work per frame on one thread: the thumbnails
+/// of a 376 x 240 stereo pair and the keypoint encoder on them, and the
+/// inertial encoder on one second of IMU; prints medians.
+fn bench_encoders(pool: &rayon::ThreadPool, repeats: usize) -> Result<()> {
+    let encoders = FeatureEncoders::shipped()?;
+    let image = GrayImage {
+        width: 376,
+        height: 240,
+        pixels: (0..376 * 240)
+            .map(|k: u32| (k * 7919 % 251) as u8)
+            .collect(),
+    };
+    let window: ImuWindow = (0..INERTIAL_WINDOW_SAMPLES)
+        .map(|k| [0.1, -0.2, 0.05 * k as f32, 0.3, 0.1, 9.81, 1.0])
+        .collect();
+    let time = |work: &dyn Fn()| -> f64 {
+        work();
+        let wall_s: Vec<f64> = (0..repeats.max(1))
+            .map(|_| {
+                let started = Instant::now();
+                work();
+                started.elapsed().as_secs_f64()
+            })
+            .collect();
+        1e3 * median(wall_s)
+    };
+    let (keypoint_ms, inertial_ms) = pool.install(|| {
+        let keypoint = time(&|| {
+            let pair = (Thumbnail::of(&image), Thumbnail::of(&image));
+            std::hint::black_box(
+                encoders
+                    .keypoint
+                    .stereo_features(&[pair], encoders.device()),
+            );
+        });
+        let inertial = time(&|| {
+            let windows = std::slice::from_ref(&window);
+            std::hint::black_box(encoders.inertial.features(windows, encoders.device()));
+        });
+        (keypoint, inertial)
+    });
+    println!(
+        "frozen encoders per frame, one thread, median of {}: keypoint (two 376 x 240 thumbnails) {keypoint_ms:.3} ms, inertial (1 s of IMU) {inertial_ms:.3} ms",
+        repeats.max(1)
     );
     Ok(())
 }

@@ -17,19 +17,20 @@ use muse_estimator::formats::covariance::{
 use muse_estimator::formats::trajectory_file::read_trajectory;
 use muse_estimator::formats::tum::write_tum;
 use muse_estimator::metrics::uncertainty::CHUNK_STRIDE;
-use muse_estimator::muse::dataset::{FlightEntry, MANIFEST_FILE, read_dataset, write_dataset};
+use muse_estimator::muse::dataset::{
+    FlightEntry, MANIFEST_FILE, read_dataset, read_manifest, write_dataset,
+};
+use muse_estimator::muse::encoders::FeatureEncoders;
 use muse_estimator::muse::evaluation::{
     EmpiricalCovariances, evaluation_chunks, markdown_table, score_methods,
 };
 use muse_estimator::muse::flight::{
     FlightRecord, FrameRecord, flight_name, load_flight, with_external_estimates,
 };
-use muse_estimator::muse::model::{Modalities, MuseMode, TokenLayout};
+use muse_estimator::muse::model::{Modalities, ModelSpec, MuseMode, TokenLayout};
 use muse_estimator::muse::predict::{CorrectedPose, MuseEstimator, correct_flight};
-use muse_estimator::muse::train::{
-    ModelDir, ModelSpec, TrainOptions, TrainProgress, read_json, train,
-};
-use muse_estimator::muse::window::WINDOW_FRAMES;
+use muse_estimator::muse::train::{ModelDir, TrainOptions, TrainProgress, read_json, train};
+use muse_estimator::muse::window::{ImageInput, ImuInput, StreamInputs, WINDOW_FRAMES};
 use muse_estimator::vio::odometry::VioParams;
 
 use crate::odometry::{load_params, write_atomically};
@@ -54,13 +55,14 @@ pub struct DatasetArgs {
 pub fn run_dataset_command(args: &DatasetArgs) -> Result<()> {
     let params = load_params(args.params.as_deref())?;
     check_unique_names(&args.runs)?;
+    let encoders = shipped_encoders()?;
     let mut flights = Vec::with_capacity(args.runs.len());
     for (index, run) in args.runs.iter().enumerate() {
-        let flight = load_run(run, &params, index, args.runs.len())?;
+        let flight = load_run(run, &params, &encoders, index, args.runs.len())?;
         println!("{}", flight_summary(&flight));
         flights.push(flight);
     }
-    let manifest = write_dataset(&args.out, &flights)
+    let manifest = write_dataset(&args.out, &flights, encoders.identity())
         .with_context(|| format!("writing the dataset {}", args.out.display()))?;
     let frames: usize = manifest.flights.iter().map(|f| f.frames).sum();
     println!(
@@ -89,8 +91,19 @@ fn check_unique_names(runs: &[PathBuf]) -> Result<()> {
     Ok(())
 }
 
+/// The frozen encoders compiled into this binary.
+fn shipped_encoders() -> Result<FeatureEncoders> {
+    FeatureEncoders::shipped().context("loading the encoders compiled into this binary")
+}
+
 /// Loads one run, with a progress bar over its frames.
-fn load_run(run: &Path, params: &VioParams, index: usize, runs: usize) -> Result<FlightRecord> {
+fn load_run(
+    run: &Path,
+    params: &VioParams,
+    encoders: &FeatureEncoders,
+    index: usize,
+    runs: usize,
+) -> Result<FlightRecord> {
     let bar = ProgressBar::new(0).with_style(
         ProgressStyle::with_template(
             "dataset {msg} [{bar:40}] {pos}/{len} frames, {per_sec}, eta {eta}",
@@ -99,7 +112,7 @@ fn load_run(run: &Path, params: &VioParams, index: usize, runs: usize) -> Result
         .progress_chars("=> "),
     );
     bar.set_message(format!("{} ({}/{runs})", run.display(), index + 1));
-    let flight = load_flight(run, params, &mut |done, total| {
+    let flight = load_flight(run, params, encoders, &mut |done, total| {
         bar.set_length(total as u64);
         bar.set_position(done as u64);
     })
@@ -181,18 +194,35 @@ pub struct TrainArgs {
     /// Token order: concatenated (the paper's) or interleaved (streaming).
     #[arg(long, default_value = "concatenated", value_parser = ["concatenated", "interleaved"])]
     layout: String,
+    /// Image tokens from the frozen keypoint encoder's features or from the
+    /// hand-built image statistics.
+    #[arg(long, default_value = "keypoint", value_parser = ["keypoint", "statistics"])]
+    image_encoder: String,
+    /// IMU tokens from the frozen ResNet1D's features or from the frame's
+    /// raw samples.
+    #[arg(long, default_value = "resnet", value_parser = ["resnet", "samples"])]
+    imu_encoder: String,
     /// Passes over the training windows.
     #[arg(long, default_value_t = TrainOptions::default().epochs)]
     epochs: usize,
     /// Seeds the weights and the batch order.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// AdamW learning rate of the mean decoder and the skip connection.
+    #[arg(long, default_value_t = TrainOptions::default().learning_rate_mean)]
+    lr_mean: f64,
+    /// AdamW learning rate of everything else (encoders, Mamba, covariance
+    /// decoder).
+    #[arg(long, default_value_t = TrainOptions::default().learning_rate_rest)]
+    lr_rest: f64,
     /// Continue the training found in --out (same data).
     #[arg(long)]
     resume: bool,
 }
 
 pub fn run_train_command(args: &TrainArgs) -> Result<()> {
+    let manifest = read_manifest(&args.data)
+        .with_context(|| format!("reading the dataset {}", args.data.display()))?;
     let flights = read_dataset(&args.data)
         .with_context(|| format!("reading the dataset {}", args.data.display()))?;
     let spec = ModelSpec {
@@ -207,10 +237,24 @@ pub fn run_train_command(args: &TrainArgs) -> Result<()> {
             TokenLayout::Concatenated
         },
         modalities: parse_modalities(&args.modalities)?,
+        inputs: StreamInputs {
+            image: if args.image_encoder == "statistics" {
+                ImageInput::Statistics
+            } else {
+                ImageInput::Keypoint
+            },
+            imu: if args.imu_encoder == "samples" {
+                ImuInput::Samples
+            } else {
+                ImuInput::Resnet
+            },
+        },
     };
     let options = TrainOptions {
         epochs: args.epochs,
         seed: args.seed,
+        learning_rate_mean: args.lr_mean,
+        learning_rate_rest: args.lr_rest,
         ..TrainOptions::default()
     };
     let bar = ProgressBar::new(0).with_style(
@@ -225,6 +269,7 @@ pub fn run_train_command(args: &TrainArgs) -> Result<()> {
     let state = train(
         &flights,
         spec,
+        &manifest.encoders,
         options,
         &dir,
         args.resume,
@@ -288,8 +333,9 @@ pub struct EvalArgs {
     params: Option<PathBuf>,
 }
 
-/// The flights `muse eval` runs on.
-fn eval_flights(args: &EvalArgs) -> Result<Vec<FlightRecord>> {
+/// The flights `muse eval` runs on, and the identity of the encoders
+/// behind their features.
+fn eval_flights(args: &EvalArgs) -> Result<(Vec<FlightRecord>, String)> {
     if args.dataset.join(MANIFEST_FILE).exists() {
         if args.vio.is_some() {
             bail!(
@@ -297,13 +343,17 @@ fn eval_flights(args: &EvalArgs) -> Result<Vec<FlightRecord>> {
                 args.dataset.display()
             );
         }
-        return read_dataset(&args.dataset)
-            .with_context(|| format!("reading the dataset {}", args.dataset.display()));
+        let reading = || format!("reading the dataset {}", args.dataset.display());
+        let manifest = read_manifest(&args.dataset).with_context(reading)?;
+        let flights = read_dataset(&args.dataset).with_context(reading)?;
+        return Ok((flights, manifest.encoders));
     }
     let params = load_params(args.params.as_deref())?;
-    let flight = load_run(&args.dataset, &params, 0, 1)?;
+    let encoders = shipped_encoders()?;
+    let identity = encoders.identity().to_string();
+    let flight = load_run(&args.dataset, &params, &encoders, 0, 1)?;
     let Some(vio) = &args.vio else {
-        return Ok(vec![flight]);
+        return Ok((vec![flight], identity));
     };
     let poses = read_trajectory(vio).with_context(|| format!("reading {}", vio.display()))?;
     let covariances = match &args.cov {
@@ -320,7 +370,7 @@ fn eval_flights(args: &EvalArgs) -> Result<Vec<FlightRecord>> {
                 args.dataset.display()
             )
         })?;
-    Ok(vec![replaced])
+    Ok((vec![replaced], identity))
 }
 
 pub fn run_eval_command(args: &EvalArgs) -> Result<()> {
@@ -332,9 +382,17 @@ pub fn run_eval_command(args: &EvalArgs) -> Result<()> {
     } else {
         None
     };
-    let flights = eval_flights(args)?;
+    let (flights, encoders) = eval_flights(args)?;
+    let trained_on = &estimator.config().encoders;
+    if *trained_on != encoders {
+        bail!(
+            "{}: the model was trained on features of the encoders {trained_on}, but {} has features of {encoders}; rebuild the dataset with this binary (muse dataset) or retrain the model",
+            args.model.display(),
+            args.dataset.display()
+        );
+    }
     let refs: Vec<&FlightRecord> = flights.iter().collect();
-    let chunks = evaluation_chunks(&refs);
+    let chunks = evaluation_chunks(&refs, estimator.config().inputs);
     if chunks.is_empty() {
         bail!("no flight has the {WINDOW_FRAMES} frames of one chunk");
     }

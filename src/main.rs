@@ -3,6 +3,7 @@
 mod bench;
 mod learning;
 mod odometry;
+mod pretrain_command;
 mod suite_command;
 
 use std::path::{Path, PathBuf};
@@ -49,6 +50,9 @@ enum Command {
     /// run, frame records with ground truth, image statistics, IMU slots
     /// and fault flags, written as safetensors files and a JSON manifest.
     Dataset(learning::DatasetArgs),
+    /// Pretrain one of MUSE's frozen encoders (keypoint image encoder,
+    /// inertial ResNet1D) on generated run folders.
+    Pretrain(pretrain_command::PretrainArgs),
     /// Train a MUSE model on a dataset (`muse dataset`), with checkpoints.
     Train(learning::TrainArgs),
     /// Run a MUSE model on a run folder or dataset: metrics of MUSE and its
@@ -255,6 +259,7 @@ fn main() -> ExitCode {
         Command::Vio(args) => odometry::run_vio_command(args),
         Command::Evaluate(args) => odometry::run_evaluate_command(args),
         Command::Dataset(args) => learning::run_dataset_command(args),
+        Command::Pretrain(args) => pretrain_command::run_pretrain_command(args),
         Command::Train(args) => learning::run_train_command(args),
         Command::Eval(args) => learning::run_eval_command(args),
         Command::Bench { target } => match target {

@@ -8,6 +8,7 @@ mod common;
 use common::{muse, text};
 
 use muse_estimator::muse::dataset::{read_dataset, read_manifest};
+use muse_estimator::muse::encoders::FeatureEncoders;
 use muse_estimator::muse::flight::IMU_CHANNELS;
 
 const DURATION_S: f64 = 6.0;
@@ -134,6 +135,43 @@ fn dataset_command_writes_flights_that_read_back_with_features_and_fault_flags()
             .image_statistics[0]
     };
     assert!(mean_left(3_500_000_000) < 0.8 * mean_left(2_500_000_000));
+    // The frozen encoders' features are the shipped encoders', finite, and
+    // see the faults: the darkened pair and the IMU window with the dropout
+    // lie further from the frames before them than consecutive fault-free
+    // frames do.
+    let shipped = FeatureEncoders::shipped().unwrap();
+    assert_eq!(manifest.encoders, shipped.identity());
+    let frame_at = |t_ns: i64| frames.iter().find(|f| f.timestamp_ns == t_ns).unwrap();
+    for frame in frames {
+        assert!(
+            frame
+                .image_features
+                .iter()
+                .chain(&frame.imu_features)
+                .all(|v| v.is_finite()),
+            "at {} ns",
+            frame.timestamp_ns
+        );
+    }
+    let distance = |a: &[f32], b: &[f32]| {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y) * (x - y))
+            .sum::<f32>()
+            .sqrt()
+    };
+    let image = |t_ns: i64| frame_at(t_ns).image_features;
+    assert!(
+        distance(&image(3_500_000_000), &image(2_500_000_000))
+            > 3.0 * distance(&image(2_500_000_000), &image(2_450_000_000)),
+        "the lighting step barely changes the image features"
+    );
+    let imu = |t_ns: i64| frame_at(t_ns).imu_features;
+    assert!(
+        distance(&imu(4_650_000_000), &imu(2_000_000_000))
+            > 2.0 * distance(&imu(2_050_000_000), &imu(2_000_000_000)),
+        "the dropout barely changes the IMU features"
+    );
     let fraction = manifest.flights[0].fault_fraction;
     assert!(
         (fraction - 26.0 / frames.len() as f64).abs() < 1e-9,

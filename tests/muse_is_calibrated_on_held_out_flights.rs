@@ -6,6 +6,7 @@
 
 use std::path::Path;
 
+use muse_estimator::muse::encoders::FeatureEncoders;
 use muse_estimator::muse::evaluation::{
     EmpiricalCovariances, MethodScore, evaluation_chunks, markdown_table, score_methods,
 };
@@ -23,6 +24,7 @@ fn held_out_flights() -> Vec<FlightRecord> {
         Suite::load(Path::new("scenarios/suites/muse_test.toml")).unwrap_or_else(|e| panic!("{e}"));
     let dir = tempfile::tempdir().expect("temporary folder");
     let runs = suite.scenarios();
+    let encoders = FeatureEncoders::shipped().unwrap_or_else(|e| panic!("{e}"));
     assert!(
         runs.len() >= 6,
         "the held-out suite has {} runs",
@@ -33,7 +35,7 @@ fn held_out_flights() -> Vec<FlightRecord> {
             let run = dir.path().join(name);
             generate(scenario, &run, false, &mut |_| {})
                 .unwrap_or_else(|e| panic!("generate {name}: {e}"));
-            load_flight(&run, &VioParams::default(), &mut |_, _| {})
+            load_flight(&run, &VioParams::default(), &encoders, &mut |_, _| {})
                 .unwrap_or_else(|e| panic!("VIO on {name}: {e}"))
         })
         .collect()
@@ -62,7 +64,7 @@ fn muse_is_better_calibrated_than_the_baselines_and_does_no_harm() {
         ("clean", clean),
         ("faulted", faulted),
     ] {
-        let chunks = evaluation_chunks(&flights);
+        let chunks = evaluation_chunks(&flights, estimator.config().inputs);
         assert!(chunks.len() >= 10, "{subset}: {} chunks", chunks.len());
         let scores =
             score_methods(&estimator, Some(&empirical), &chunks).unwrap_or_else(|e| panic!("{e}"));

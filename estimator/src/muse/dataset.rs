@@ -15,6 +15,8 @@
 //! | `true_pose` | F64 | `[F, 7]` | ground-truth `world_from_body`, as `vio_pose` |
 //! | `image_statistics` | F32 | `[F, 16]` | [`super::image_statistics`], in its documented order |
 //! | `imu` | F32 | `[F, 10, 7]` | IMU slots since the previous frame: gyro xyz (rad/s), accel xyz (m/s^2), validity |
+//! | `image_features` | F32 | `[F, 128]` | the frozen keypoint encoder's features ([`super::encoders::keypoint`]) |
+//! | `imu_features` | F32 | `[F, 128]` | the frozen inertial encoder's features ([`super::encoders::inertial`]) |
 //! | `fault_active` | U8 | `[F]` | 1 when a fault is active at the frame, else 0 |
 //!
 //! A dataset is written atomically ([`write_dataset`]: into a hidden
@@ -31,6 +33,8 @@ use nalgebra::{Matrix6, Quaternion, Translation3, UnitQuaternion, Vector4};
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use serde::{Deserialize, Serialize};
 
+use super::encoders::inertial::INERTIAL_FEATURE_DIM;
+use super::encoders::keypoint::KEYPOINT_FEATURE_DIM;
 use super::flight::{
     FlightRecord, FrameRecord, IMAGE_STATISTICS_DIM, IMU_CHANNELS, IMU_SAMPLES_PER_FRAME,
 };
@@ -42,7 +46,7 @@ pub const DATASET_FORMAT: &str = "muse-flight-dataset";
 
 /// Version of the layout this code writes and reads; bumped on any change
 /// of the tensors or of the feature layout's meaning.
-pub const DATASET_FORMAT_VERSION: u32 = 1;
+pub const DATASET_FORMAT_VERSION: u32 = 2;
 
 /// The manifest's file name inside a dataset folder.
 pub const MANIFEST_FILE: &str = "manifest.json";
@@ -75,6 +79,9 @@ pub struct Manifest {
     pub format_version: u32,
     /// The sizes and orders of the per-frame features.
     pub features: FeatureLayout,
+    /// The identity of the frozen encoders that made `image_features` and
+    /// `imu_features` ([`super::encoders::FeatureEncoders::identity`]).
+    pub encoders: String,
     /// The flights, in the order they were given to [`write_dataset`].
     pub flights: Vec<FlightEntry>,
 }
@@ -99,6 +106,10 @@ pub struct FeatureLayout {
     pub imu_channels: usize,
     /// Names of the IMU channels ([`IMU_CHANNEL_NAMES`]).
     pub imu_channel_names: Vec<String>,
+    /// [`KEYPOINT_FEATURE_DIM`].
+    pub image_features_dim: usize,
+    /// [`INERTIAL_FEATURE_DIM`].
+    pub imu_features_dim: usize,
 }
 
 impl FeatureLayout {
@@ -113,6 +124,8 @@ impl FeatureLayout {
             imu_samples_per_frame: IMU_SAMPLES_PER_FRAME,
             imu_channels: IMU_CHANNELS,
             imu_channel_names: strings(&IMU_CHANNEL_NAMES),
+            image_features_dim: KEYPOINT_FEATURE_DIM,
+            imu_features_dim: INERTIAL_FEATURE_DIM,
         }
     }
 
@@ -348,19 +361,31 @@ const IMU: TensorSpec = TensorSpec {
     dtype: Dtype::F32,
     frame_shape: &[IMU_SAMPLES_PER_FRAME, IMU_CHANNELS],
 };
+const IMAGE_FEATURES: TensorSpec = TensorSpec {
+    name: "image_features",
+    dtype: Dtype::F32,
+    frame_shape: &[KEYPOINT_FEATURE_DIM],
+};
+const IMU_FEATURES: TensorSpec = TensorSpec {
+    name: "imu_features",
+    dtype: Dtype::F32,
+    frame_shape: &[INERTIAL_FEATURE_DIM],
+};
 const FAULT_ACTIVE: TensorSpec = TensorSpec {
     name: "fault_active",
     dtype: Dtype::U8,
     frame_shape: &[],
 };
 
-const TENSOR_NAMES: [&str; 7] = [
+const TENSOR_NAMES: [&str; 9] = [
     TIMESTAMPS.name,
     VIO_POSE.name,
     VIO_COVARIANCE.name,
     TRUE_POSE.name,
     IMAGE_STATISTICS.name,
     IMU.name,
+    IMAGE_FEATURES.name,
+    IMU_FEATURES.name,
     FAULT_ACTIVE.name,
 ];
 
@@ -378,7 +403,11 @@ impl TensorSpec {
 /// renamed into place when complete, replacing a dataset already at `dir`;
 /// anything else at `dir` but an empty folder is refused, as are two flights
 /// of the same name and names that cannot be file names.
-pub fn write_dataset(dir: &Path, flights: &[FlightRecord]) -> Result<Manifest, DatasetFileError> {
+pub fn write_dataset(
+    dir: &Path,
+    flights: &[FlightRecord],
+    encoders: &str,
+) -> Result<Manifest, DatasetFileError> {
     check_flight_names(dir, flights.iter().map(|f| f.name.as_str()))?;
     check_replaceable(dir)?;
     let staging = Staging::create(dir)?;
@@ -396,6 +425,7 @@ pub fn write_dataset(dir: &Path, flights: &[FlightRecord]) -> Result<Manifest, D
         format: DATASET_FORMAT.to_string(),
         format_version: DATASET_FORMAT_VERSION,
         features: FeatureLayout::current(),
+        encoders: encoders.to_string(),
         flights: flights.iter().map(FlightEntry::of).collect(),
     };
     let manifest_path = staging.path().join(MANIFEST_FILE);
@@ -709,6 +739,18 @@ fn encode_flight(frames: &[FrameRecord]) -> Result<Vec<u8>, safetensors::SafeTen
         ),
         tensor(&IMU, frames, |f| f.imu.concat(), f32::to_le_bytes),
         tensor(
+            &IMAGE_FEATURES,
+            frames,
+            |f| f.image_features.to_vec(),
+            f32::to_le_bytes,
+        ),
+        tensor(
+            &IMU_FEATURES,
+            frames,
+            |f| f.imu_features.to_vec(),
+            f32::to_le_bytes,
+        ),
+        tensor(
             &FAULT_ACTIVE,
             frames,
             |f| vec![u8::from(f.fault_active)],
@@ -851,8 +893,9 @@ impl<'a> FlightTensors<'a> {
             .collect()
     }
 
-    fn image_statistics(&self) -> Result<Vec<[f32; IMAGE_STATISTICS_DIM]>, DatasetFileError> {
-        let rows = self.frame_values(&IMAGE_STATISTICS, f32::from_le_bytes)?;
+    /// The rows of an F32 tensor of `N` values per frame.
+    fn rows<const N: usize>(&self, spec: &TensorSpec) -> Result<Vec<[f32; N]>, DatasetFileError> {
+        let rows = self.frame_values(spec, f32::from_le_bytes)?;
         Ok(rows.iter().map(|v| std::array::from_fn(|i| v[i])).collect())
     }
 
@@ -890,8 +933,10 @@ fn decode_flight(
     let vio_poses = file.poses(&VIO_POSE)?;
     let covariances = file.covariances()?;
     let true_poses = file.poses(&TRUE_POSE)?;
-    let statistics = file.image_statistics()?;
+    let statistics = file.rows::<IMAGE_STATISTICS_DIM>(&IMAGE_STATISTICS)?;
     let imu = file.imu()?;
+    let image_features = file.rows::<KEYPOINT_FEATURE_DIM>(&IMAGE_FEATURES)?;
+    let imu_features = file.rows::<INERTIAL_FEATURE_DIM>(&IMU_FEATURES)?;
     let faults = file.fault_flags()?;
     Ok((0..frames)
         .map(|i| FrameRecord {
@@ -901,6 +946,8 @@ fn decode_flight(
             world_from_body_true: true_poses[i],
             image_statistics: statistics[i],
             imu: imu[i],
+            image_features: image_features[i],
+            imu_features: imu_features[i],
             fault_active: faults[i],
         })
         .collect())
@@ -941,6 +988,8 @@ mod tests {
                     }
                 })
             }),
+            image_features: std::array::from_fn(|k| (k as f32 - x as f32) / 9.0),
+            imu_features: std::array::from_fn(|k| (k as f32 * 0.3 + x as f32).sin()),
             fault_active: i.is_multiple_of(3),
         }
     }
@@ -981,7 +1030,7 @@ mod tests {
     fn written(flights: &[FlightRecord]) -> (tempfile::TempDir, PathBuf) {
         let dir = tempfile::tempdir().unwrap();
         let dataset = dir.path().join("ds");
-        write_dataset(&dataset, flights).unwrap();
+        write_dataset(&dataset, flights, "test-encoders").unwrap();
         (dir, dataset)
     }
 
@@ -1021,6 +1070,7 @@ mod tests {
         let manifest = read_manifest(&dataset).unwrap();
         assert_eq!(manifest.format_version, DATASET_FORMAT_VERSION);
         assert_eq!(manifest.features, FeatureLayout::current());
+        assert_eq!(manifest.encoders, "test-encoders");
         let a = &manifest.flights[0];
         assert_eq!((a.name.as_str(), a.frames), ("a", 7));
         assert!((a.duration_s - 0.3).abs() < 1e-12, "{a:?}");
@@ -1055,8 +1105,10 @@ mod tests {
         found.sort();
         let mut expected = vec![
             ("fault_active".to_string(), Dtype::U8, vec![4]),
+            ("image_features".to_string(), Dtype::F32, vec![4, 128]),
             ("image_statistics".to_string(), Dtype::F32, vec![4, 16]),
             ("imu".to_string(), Dtype::F32, vec![4, 10, 7]),
+            ("imu_features".to_string(), Dtype::F32, vec![4, 128]),
             ("timestamps_ns".to_string(), Dtype::I64, vec![4]),
             ("true_pose".to_string(), Dtype::F64, vec![4, 7]),
             ("vio_covariance".to_string(), Dtype::F64, vec![4, 6, 6]),
@@ -1211,9 +1263,9 @@ mod tests {
             fs::write(&manifest_path, text.replace(from, to)).unwrap();
             read_dataset(&dataset).unwrap_err().to_string()
         };
-        let message = edit("\"format_version\": 1", "\"format_version\": 2");
+        let message = edit("\"format_version\": 2", "\"format_version\": 1");
         assert!(
-            message.contains("manifest.json: format_version 2, this code reads version 1"),
+            message.contains("manifest.json: format_version 1, this code reads version 2"),
             "{message}"
         );
         let message = edit(DATASET_FORMAT, "something-else");
@@ -1249,12 +1301,12 @@ mod tests {
     fn duplicate_and_path_like_flight_names_are_refused_before_writing() {
         let dir = tempfile::tempdir().unwrap();
         let dataset = dir.path().join("ds");
-        let message = write_dataset(&dataset, &[flight("a", 1), flight("a", 2)])
+        let message = write_dataset(&dataset, &[flight("a", 1), flight("a", 2)], "test-encoders")
             .unwrap_err()
             .to_string();
         assert!(message.contains("two flights are named \"a\""), "{message}");
         for name in ["", "..", "../up", "a/b", ".hidden"] {
-            let message = write_dataset(&dataset, &[flight(name, 1)])
+            let message = write_dataset(&dataset, &[flight(name, 1)], "test-encoders")
                 .unwrap_err()
                 .to_string();
             assert!(message.contains("flight name"), "{name}: {message}");
@@ -1270,7 +1322,7 @@ mod tests {
     #[test]
     fn existing_dataset_is_replaced_but_other_folders_are_kept() {
         let (dir, dataset) = written(&[flight("old", 3)]);
-        write_dataset(&dataset, &[flight("new", 2)]).unwrap();
+        write_dataset(&dataset, &[flight("new", 2)], "test-encoders").unwrap();
         let back = read_dataset(&dataset).unwrap();
         assert_eq!(back, [flight("new", 2)]);
         assert!(!dataset.join("flights/old.safetensors").exists());
@@ -1278,7 +1330,7 @@ mod tests {
         let precious = dir.path().join("precious");
         fs::create_dir(&precious).unwrap();
         fs::write(precious.join("notes.txt"), "keep").unwrap();
-        let message = write_dataset(&precious, &[flight("a", 1)])
+        let message = write_dataset(&precious, &[flight("a", 1)], "test-encoders")
             .unwrap_err()
             .to_string();
         assert!(
@@ -1291,11 +1343,11 @@ mod tests {
         );
         let file = dir.path().join("file.txt");
         fs::write(&file, "x").unwrap();
-        assert!(write_dataset(&file, &[flight("a", 1)]).is_err());
+        assert!(write_dataset(&file, &[flight("a", 1)], "test-encoders").is_err());
 
         let empty = dir.path().join("empty");
         fs::create_dir(&empty).unwrap();
-        write_dataset(&empty, &[flight("a", 1)]).unwrap();
+        write_dataset(&empty, &[flight("a", 1)], "test-encoders").unwrap();
         let mut names: Vec<_> = fs::read_dir(dir.path())
             .unwrap()
             .map(|e| e.unwrap().file_name())

@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 
 use super::flight::FlightRecord;
 use super::predict::MuseEstimator;
-use super::window::{WINDOW_FRAMES, Window, cut_window};
+use super::window::{StreamInputs, WINDOW_FRAMES, Window, cut_window};
 use crate::metrics::uncertainty::{
     CHUNK_STRIDE, EmpiricalGaussians, EmpiricalMean, FrameOutcome, Gaussian6, UncertaintyError,
     UncertaintyMetrics, chunk_starts,
@@ -64,14 +64,15 @@ pub struct MethodScore {
     pub metrics: UncertaintyMetrics,
 }
 
-/// The chunks (windows every 50 frames) of `flights`.
-pub fn evaluation_chunks(flights: &[&FlightRecord]) -> Vec<Window> {
+/// The chunks (windows every 50 frames) of `flights`, with the image and
+/// IMU inputs `inputs` chooses.
+pub fn evaluation_chunks(flights: &[&FlightRecord], inputs: StreamInputs) -> Vec<Window> {
     flights
         .iter()
         .flat_map(|flight| {
             chunk_starts(flight.frames.len(), WINDOW_FRAMES, CHUNK_STRIDE)
                 .into_iter()
-                .map(|start| cut_window(flight, start, WINDOW_FRAMES))
+                .map(|start| cut_window(flight, start, WINDOW_FRAMES, inputs))
         })
         .collect()
 }

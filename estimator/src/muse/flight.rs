@@ -11,6 +11,11 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::{Matrix6, Translation3};
 
+use super::encoders::FeatureEncoders;
+use super::encoders::inertial::{
+    INERTIAL_FEATURE_DIM, INERTIAL_WINDOW_NS, INERTIAL_WINDOW_SAMPLES, ImuWindow,
+};
+use super::encoders::keypoint::{KEYPOINT_FEATURE_DIM, Thumbnail};
 use super::image_statistics::{CameraStatistics, image_statistics};
 use crate::data::PoseStamped;
 use crate::data::{GroundTruthState, ImuSample};
@@ -54,6 +59,12 @@ pub struct FrameRecord {
     pub image_statistics: [f32; IMAGE_STATISTICS_DIM],
     /// IMU samples between the previous frame and this one, body frame.
     pub imu: [[f32; IMU_CHANNELS]; IMU_SAMPLES_PER_FRAME],
+    /// The frozen keypoint encoder's features of the stereo pair
+    /// ([`super::encoders::keypoint`]).
+    pub image_features: [f32; KEYPOINT_FEATURE_DIM],
+    /// The frozen inertial encoder's features of the last second of IMU
+    /// samples ([`super::encoders::inertial`]).
+    pub imu_features: [f32; INERTIAL_FEATURE_DIM],
     /// Whether any injected fault is active at this frame (from the
     /// dataset's `faults.csv`); for reporting, never a model input.
     pub fault_active: bool,
@@ -126,6 +137,9 @@ pub enum FlightLoadError {
     Unnamed(PathBuf),
 }
 
+/// Frames (or IMU windows) the frozen encoders take at a time.
+const ENCODER_BATCH: usize = 64;
+
 /// Loads one flight from a run folder (`run_dir/mav0/...`, optional
 /// `run_dir/faults.csv`): runs the VIO with `params` over the stereo frames
 /// and makes one [`FrameRecord`] per VIO estimate (frames of a VIO that has
@@ -146,12 +160,17 @@ pub enum FlightLoadError {
 ///   each taking the nearest sample of the interval; a slot with no sample
 ///   within 1.5 IMU periods (the median sample spacing of the log) is zeros
 ///   with validity 0;
+/// - `image_features`: `encoders`' keypoint features of the frame's
+///   thumbnails;
+/// - `imu_features`: `encoders`' inertial features of the samples in
+///   `(t - 1 s, t]`, resampled to 200 slots as above;
 /// - `fault_active`: whether any interval `[start, end)` of `faults.csv`
 ///   holds the frame time. A missing `faults.csv` means no faults; a
 ///   malformed one is an error.
 pub fn load_flight(
     run_dir: &Path,
     params: &VioParams,
+    encoders: &FeatureEncoders,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<FlightRecord, FlightLoadError> {
     let name = flight_name(run_dir)?;
@@ -166,9 +185,36 @@ pub fn load_flight(
     let groundtruth = read_groundtruth_csv(&groundtruth_path)?;
     let faults = read_faults_if_present(&run_dir.join(FAULTS_FILE))?;
     let observed = run_vio_observing_images(&input, params, progress)?;
+    let mut image_features = Vec::with_capacity(observed.len());
+    for chunk in observed.chunks(ENCODER_BATCH) {
+        let pairs: Vec<(Thumbnail, Thumbnail)> = chunk
+            .iter()
+            .map(|f| (f.left_thumbnail.clone(), f.right_thumbnail.clone()))
+            .collect();
+        image_features.extend(encoders.keypoint.stereo_features(&pairs, encoders.device()));
+    }
+    let mut imu_features = Vec::with_capacity(observed.len());
+    for chunk in observed.chunks(ENCODER_BATCH) {
+        let windows: Vec<ImuWindow> = chunk
+            .iter()
+            .map(|f| {
+                let t = f.estimate.timestamp_ns;
+                resample_imu::<INERTIAL_WINDOW_SAMPLES>(
+                    &input.imu,
+                    t - INERTIAL_WINDOW_NS,
+                    t,
+                    imu_period_ns,
+                )
+                .to_vec()
+            })
+            .collect();
+        imu_features.extend(encoders.inertial.features(&windows, encoders.device()));
+    }
     let mut frames = Vec::with_capacity(observed.len());
     let mut previous_ns = None;
-    for frame in &observed {
+    for ((frame, image_features), imu_features) in
+        observed.iter().zip(image_features).zip(imu_features)
+    {
         let t = frame.estimate.timestamp_ns;
         let from_ns = previous_ns.unwrap_or(t - FIRST_FRAME_IMU_WINDOW_NS);
         previous_ns = Some(t);
@@ -185,6 +231,8 @@ pub fn load_flight(
                 frame.estimate.keyframe,
             ),
             imu: resample_imu(&input.imu, from_ns, t, imu_period_ns),
+            image_features,
+            imu_features,
             fault_active: fault_active(&faults, t),
         });
     }
@@ -207,16 +255,19 @@ pub fn flight_name(run_dir: &Path) -> Result<String, FlightLoadError> {
     name.into_string().map_err(|_| unnamed())
 }
 
-/// A VIO estimate with the statistics of its frame's images.
+/// A VIO estimate with the statistics and thumbnails of its frame's
+/// images.
 struct ObservedFrame {
     estimate: VioEstimate,
     left: CameraStatistics,
     right: CameraStatistics,
+    left_thumbnail: Thumbnail,
+    right_thumbnail: Thumbnail,
 }
 
-/// [`crate::vio::dataset::run_vio`], also taking the statistics of each
-/// image it decodes (so each PNG is decoded once), and pairing every
-/// estimate with its frame's statistics.
+/// [`crate::vio::dataset::run_vio`], also taking the statistics and the
+/// thumbnail of each image it decodes (so each PNG is decoded once), and
+/// pairing every estimate with its frame's.
 fn run_vio_observing_images(
     input: &VioInput,
     params: &VioParams,
@@ -230,7 +281,12 @@ fn run_vio_observing_images(
         imu.push_through(&mut vio, frame.timestamp_ns)?;
         let left = read_gray_png(&frame.left)?;
         let right = read_gray_png(&frame.right)?;
-        statistics.push((CameraStatistics::of(&left), CameraStatistics::of(&right)));
+        statistics.push((
+            CameraStatistics::of(&left),
+            CameraStatistics::of(&right),
+            Thumbnail::of(&left),
+            Thumbnail::of(&right),
+        ));
         estimates.extend(vio.push_frame(frame.timestamp_ns, &left, &right)?);
         progress(done + 1, input.frames.len());
     }
@@ -242,11 +298,13 @@ fn run_vio_observing_images(
                 .frames
                 .binary_search_by_key(&estimate.timestamp_ns, |f| f.timestamp_ns)
                 .ok()?;
-            let (left, right) = statistics[index];
+            let (left, right, left_thumbnail, right_thumbnail) = statistics[index].clone();
             Some(ObservedFrame {
                 estimate,
                 left,
                 right,
+                left_thumbnail,
+                right_thumbnail,
             })
         })
         .collect())
@@ -254,7 +312,7 @@ fn run_vio_observing_images(
 
 /// The IMU's sample period, ns: the median spacing of consecutive samples
 /// (robust to dropout gaps); `None` with fewer than 2 samples.
-fn imu_period_ns(samples: &[ImuSample]) -> Option<i64> {
+pub(crate) fn imu_period_ns(samples: &[ImuSample]) -> Option<i64> {
     let mut spacings: Vec<i64> = samples
         .windows(2)
         .map(|pair| pair[1].timestamp_ns - pair[0].timestamp_ns)
@@ -266,22 +324,22 @@ fn imu_period_ns(samples: &[ImuSample]) -> Option<i64> {
     Some(*spacings.select_nth_unstable(middle).1)
 }
 
-/// The samples in `(from_ns, to_ns]` resampled to [`IMU_SAMPLES_PER_FRAME`]
-/// slots at `from_ns + (k + 1) (to_ns - from_ns) / N`: each slot takes the
-/// interval's sample nearest to its time (the earlier on a tie), or zeros
-/// with validity 0 when none is within 1.5 `period_ns`. Channels as
-/// [`IMU_CHANNELS`] describes.
-fn resample_imu(
+/// The samples in `(from_ns, to_ns]` resampled to `N` slots at `from_ns +
+/// (k + 1) (to_ns - from_ns) / N`: each slot takes the interval's sample
+/// nearest to its time (the earlier on a tie), or zeros with validity 0
+/// when none is within 1.5 `period_ns`. Channels as [`IMU_CHANNELS`]
+/// describes. A frame's record takes [`IMU_SAMPLES_PER_FRAME`] slots.
+pub(crate) fn resample_imu<const N: usize>(
     samples: &[ImuSample],
     from_ns: i64,
     to_ns: i64,
     period_ns: i64,
-) -> [[f32; IMU_CHANNELS]; IMU_SAMPLES_PER_FRAME] {
+) -> [[f32; IMU_CHANNELS]; N] {
     let start = samples.partition_point(|s| s.timestamp_ns <= from_ns);
     let end = samples.partition_point(|s| s.timestamp_ns <= to_ns);
     let interval = &samples[start..end.max(start)];
-    let slots = IMU_SAMPLES_PER_FRAME as i64;
-    let mut resampled = [[0.0; IMU_CHANNELS]; IMU_SAMPLES_PER_FRAME];
+    let slots = N as i64;
+    let mut resampled = [[0.0; IMU_CHANNELS]; N];
     for (k, slot) in resampled.iter_mut().enumerate() {
         let slot_ns = from_ns + (to_ns - from_ns) * (k as i64 + 1) / slots;
         let Some(sample) = nearest_sample(interval, slot_ns) else {
@@ -470,7 +528,8 @@ mod tests {
     #[test]
     fn imu_slots_on_the_sample_grid_take_the_samples_exactly() {
         let samples = samples_every_5_ms(0, 200, |_| false);
-        let slots = resample_imu(&samples, 50_000_000, 100_000_000, PERIOD_NS);
+        let slots =
+            resample_imu::<IMU_SAMPLES_PER_FRAME>(&samples, 50_000_000, 100_000_000, PERIOD_NS);
         for (k, slot) in slots.iter().enumerate() {
             let t_ms = 55 + 5 * k as i64;
             let s = sample(t_ms);
@@ -487,7 +546,8 @@ mod tests {
         // 10 ms or more from any sample, those at 65 and 85 ms borrow the
         // neighbour 5 ms away.
         let samples = samples_every_5_ms(0, 200, |t| (65..=85).contains(&t));
-        let slots = resample_imu(&samples, 50_000_000, 100_000_000, PERIOD_NS);
+        let slots =
+            resample_imu::<IMU_SAMPLES_PER_FRAME>(&samples, 50_000_000, 100_000_000, PERIOD_NS);
         let validity: Vec<f32> = slots.iter().map(|s| s[IMU_CHANNELS - 1]).collect();
         assert_eq!(validity, [1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0]);
         assert_eq!(slots[3], [0.0; IMU_CHANNELS]);
@@ -506,7 +566,8 @@ mod tests {
         // Nothing in (50, 100] ms: every slot is empty even though samples at
         // 50 and 105 ms are within 1.5 periods of the end slots.
         let samples = vec![sample(50), sample(105)];
-        let slots = resample_imu(&samples, 50_000_000, 100_000_000, PERIOD_NS);
+        let slots =
+            resample_imu::<IMU_SAMPLES_PER_FRAME>(&samples, 50_000_000, 100_000_000, PERIOD_NS);
         assert_eq!(slots, [[0.0; IMU_CHANNELS]; IMU_SAMPLES_PER_FRAME]);
         assert_eq!(resample_imu(&[], 0, 50_000_000, PERIOD_NS), slots);
     }

@@ -4,9 +4,8 @@
 use burn::tensor::{Device, Tensor, TensorData};
 use nalgebra::{Matrix6, Vector6};
 
-use super::flight::IMAGE_STATISTICS_DIM;
 use super::model::{MuseInput, Normalisation};
-use super::window::{IMU_FEATURE_DIM, ODOMETRY_FEATURE_DIM, Window};
+use super::window::{ODOMETRY_FEATURE_DIM, StreamInputs, Window};
 
 /// Deviation below which a feature counts as constant (its deviation is then
 /// taken as 1, so that it is only centred).
@@ -50,12 +49,12 @@ fn column_moments<'a>(rows: impl Iterator<Item = &'a [f32]>, dim: usize) -> (Vec
 }
 
 /// The normalisation of a training set: feature moments over every frame of
-/// `windows`; the error scale and the L_geo precision over every frame but
-/// the anchors (whose error is zero by construction).
+/// `windows` (cut with `inputs`); the error scale and the L_geo precision
+/// over every frame but the anchors (whose error is zero by construction).
 ///
 /// # Panics
 /// When `windows` is empty (the trainer checks first).
-pub fn fit_normalisation(windows: &[Window]) -> Normalisation {
+pub fn fit_normalisation(windows: &[Window], inputs: StreamInputs) -> Normalisation {
     assert!(
         !windows.is_empty(),
         "normalisation needs at least one window"
@@ -67,8 +66,8 @@ pub fn fit_normalisation(windows: &[Window]) -> Normalisation {
             .collect();
         column_moments(chunks.into_iter(), dim)
     };
-    let (image_mean, image_std) = rows(IMAGE_STATISTICS_DIM, |w| &w.image);
-    let (imu_mean, imu_std) = rows(IMU_FEATURE_DIM, |w| &w.imu);
+    let (image_mean, image_std) = rows(inputs.image_dim(), |w| &w.image);
+    let (imu_mean, imu_std) = rows(inputs.imu_dim(), |w| &w.imu);
     let (odometry_mean, odometry_std) = rows(ODOMETRY_FEATURE_DIM, |w| &w.odometry);
     let errors: Vec<Vector6<f64>> = windows
         .iter()
@@ -133,8 +132,9 @@ pub fn batch(windows: &[&Window], normalisation: &Normalisation, device: &Device
     );
     let count = windows.len();
     let n = &normalisation;
-    let mut image = Vec::with_capacity(count * frames * IMAGE_STATISTICS_DIM);
-    let mut imu = Vec::with_capacity(count * frames * IMU_FEATURE_DIM);
+    let (image_dim, imu_dim) = (n.image_mean.len(), n.imu_mean.len());
+    let mut image = Vec::with_capacity(count * frames * image_dim);
+    let mut imu = Vec::with_capacity(count * frames * imu_dim);
     let mut odometry = Vec::with_capacity(count * frames * ODOMETRY_FEATURE_DIM);
     let mut target = Vec::with_capacity(count * frames * 6);
     for window in windows {
@@ -155,8 +155,8 @@ pub fn batch(windows: &[&Window], normalisation: &Normalisation, device: &Device
     };
     Batch {
         input: MuseInput {
-            image: tensor(image, IMAGE_STATISTICS_DIM),
-            imu: tensor(imu, IMU_FEATURE_DIM),
+            image: tensor(image, image_dim),
+            imu: tensor(imu, imu_dim),
             odometry: tensor(odometry, ODOMETRY_FEATURE_DIM),
         },
         target: tensor(target, 6),

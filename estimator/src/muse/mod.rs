@@ -5,6 +5,8 @@
 //! - [`flight`]: one flight as frame-aligned records (VIO pose and
 //!   covariance, ground truth, per-frame sensor features), loaded from a
 //!   run folder by running the VIO over it.
+//! - [`encoders`]: the pretrained, frozen image (SuperPoint-style) and IMU
+//!   (RoNIN-style ResNet1D) encoders, and their pretraining.
 //! - [`image_statistics`]: the hand-built per-frame image and track
 //!   statistics (the cheap image encoder kept as an ablation).
 //! - [`dataset`]: flights on disk as safetensors files and a JSON manifest
@@ -17,6 +19,7 @@
 //! VIO's world frame; the corrected pose is `T' = exp(mu) * T_hat`.
 
 pub mod dataset;
+pub mod encoders;
 pub mod evaluation;
 pub mod flight;
 pub mod image_statistics;

@@ -23,12 +23,11 @@ use burn::tensor::activation::gelu;
 use burn::tensor::{Device, Tensor, s};
 use serde::{Deserialize, Serialize};
 
-use super::flight::IMAGE_STATISTICS_DIM;
 use nalgebra::{Matrix6, Vector6};
 
 use super::ldl::{LDL_DIM, covariance_from_ldl};
 use super::mamba::{Mamba, MambaConfig};
-use super::window::{IMU_FEATURE_DIM, ODOMETRY_FEATURE_DIM, SKIP_FEATURE_DIM};
+use super::window::{ODOMETRY_FEATURE_DIM, SKIP_FEATURE_DIM, StreamInputs};
 use crate::metrics::uncertainty::Gaussian6;
 
 /// What the network predicts.
@@ -98,11 +97,11 @@ enum Stream {
 /// error component, from the training set; stored with the model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Normalisation {
-    /// Image-statistics mean and deviation, [`IMAGE_STATISTICS_DIM`] each.
+    /// Image input mean and deviation, [`StreamInputs::image_dim`] each.
     pub image_mean: Vec<f32>,
     /// See `image_mean`.
     pub image_std: Vec<f32>,
-    /// IMU feature mean and deviation, [`IMU_FEATURE_DIM`] each.
+    /// IMU input mean and deviation, [`StreamInputs::imu_dim`] each.
     pub imu_mean: Vec<f32>,
     /// See `imu_mean`.
     pub imu_std: Vec<f32>,
@@ -131,6 +130,19 @@ impl Normalisation {
     }
 }
 
+/// What a model is: its switches (the sizes are the paper's).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ModelSpec {
+    /// Mean and covariance, or covariance only.
+    pub mode: MuseMode,
+    /// Token order.
+    pub layout: TokenLayout,
+    /// Streams seen.
+    pub modalities: Modalities,
+    /// What feeds the image and IMU tokens.
+    pub inputs: StreamInputs,
+}
+
 /// The network's sizes and switches, saved beside its weights.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MuseConfig {
@@ -140,6 +152,11 @@ pub struct MuseConfig {
     pub layout: TokenLayout,
     /// Streams seen.
     pub modalities: Modalities,
+    /// What feeds the image and IMU tokens.
+    pub inputs: StreamInputs,
+    /// Identity of the frozen encoders whose features the model was trained
+    /// on ([`super::encoders::FeatureEncoders::identity`]).
+    pub encoders: String,
     /// Image encoder output width (`d_image`, 256 in the paper).
     pub image_dim: usize,
     /// IMU encoder output width (`d_imu`, 128).
@@ -154,17 +171,15 @@ pub struct MuseConfig {
 
 impl MuseConfig {
     /// The paper's sizes: `d_image = 256`, `d_imu = 128`, `d_odom = 128`, a
-    /// Mamba of width 128 with `N = 4` blocks.
-    pub fn paper(
-        mode: MuseMode,
-        layout: TokenLayout,
-        modalities: Modalities,
-        normalisation: Normalisation,
-    ) -> Self {
+    /// Mamba of width 128 with `N = 4` blocks; `encoders` the identity of
+    /// the frozen encoders behind the dataset's features.
+    pub fn paper(spec: ModelSpec, normalisation: Normalisation, encoders: String) -> Self {
         Self {
-            mode,
-            layout,
-            modalities,
+            mode: spec.mode,
+            layout: spec.layout,
+            modalities: spec.modalities,
+            inputs: spec.inputs,
+            encoders,
             image_dim: 256,
             imu_dim: 128,
             odometry_dim: 128,
@@ -183,11 +198,11 @@ impl MuseConfig {
             image: self
                 .modalities
                 .camera
-                .then(|| Encoder::new(IMAGE_STATISTICS_DIM, self.image_dim, width, device)),
+                .then(|| Encoder::new(self.inputs.image_dim(), self.image_dim, width, device)),
             imu: self
                 .modalities
                 .imu
-                .then(|| Encoder::new(IMU_FEATURE_DIM, self.imu_dim, width, device)),
+                .then(|| Encoder::new(self.inputs.imu_dim(), self.imu_dim, width, device)),
             odometry: self
                 .modalities
                 .odometry
@@ -224,7 +239,8 @@ impl Decoder {
 }
 
 /// A stream's encoder (one fully connected layer with GELU to the
-/// encoder width) and its projection MLP to the Mamba width.
+/// encoder width, on the frozen encoders' features or the hand-built
+/// inputs) and its projection MLP to the Mamba width.
 #[derive(Module, Debug)]
 pub struct Encoder {
     pub(super) encode: Linear,
@@ -279,9 +295,9 @@ impl MeanHead {
 /// A batch of windows, normalised: `[batch, frames, feature]` each.
 #[derive(Debug, Clone)]
 pub struct MuseInput {
-    /// Image statistics.
+    /// Image inputs.
     pub image: Tensor<3>,
-    /// IMU samples.
+    /// IMU inputs.
     pub imu: Tensor<3>,
     /// Odometry features (their first six feed the skip connection).
     pub odometry: Tensor<3>,

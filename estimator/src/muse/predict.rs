@@ -128,7 +128,7 @@ pub fn tiling_starts(frames: usize) -> Vec<usize> {
 pub fn correct_flight(estimator: &MuseEstimator, flight: &FlightRecord) -> Vec<CorrectedPose> {
     let mut corrected: Vec<CorrectedPose> = Vec::with_capacity(flight.frames.len());
     for start in tiling_starts(flight.frames.len()) {
-        let window = cut_window(flight, start, WINDOW_FRAMES);
+        let window = cut_window(flight, start, WINDOW_FRAMES, estimator.config.inputs);
         let predictions = estimator.predict(&window);
         if corrected.is_empty() {
             let first = &flight.frames[0];

@@ -18,7 +18,7 @@ use super::inputs::standardised;
 use super::mamba::{CONV_KERNEL, MambaBlock};
 use super::model::{Decoder, Encoder, Muse, MuseConfig, Normalisation, TokenLayout};
 use super::scan::kernel::exp_nonpositive;
-use super::window::{SKIP_FEATURE_DIM, odometry_features, relative_covariance};
+use super::window::{SKIP_FEATURE_DIM, StreamInputs, odometry_features, relative_covariance};
 use crate::metrics::uncertainty::Gaussian6;
 use burn::module::Param;
 use burn::nn::Linear;
@@ -286,6 +286,7 @@ pub struct MuseStream {
     mean: Option<(Mlp, Option<Mlp>)>,
     covariance: Mlp,
     normalisation: Normalisation,
+    inputs: StreamInputs,
     states: Vec<BlockState>,
     anchor: Option<FrameRecord>,
 }
@@ -319,6 +320,7 @@ impl MuseStream {
                 .map(|head| (Mlp::of(&head.decoder), head.skip.as_ref().map(Mlp::of))),
             covariance: Mlp::of(&model.covariance_head),
             normalisation: config.normalisation.clone(),
+            inputs: config.inputs,
             anchor: None,
         })
     }
@@ -345,11 +347,14 @@ impl MuseStream {
             &n.odometry_mean,
             &n.odometry_std,
         );
-        let imu_values: Vec<f32> = frame.imu.iter().flatten().copied().collect();
+        let mut image_values = Vec::with_capacity(n.image_mean.len());
+        self.inputs.push_image(frame, &mut image_values);
+        let mut imu_values = Vec::with_capacity(n.imu_mean.len());
+        self.inputs.push_imu(frame, &mut imu_values);
         let inputs = [
             (
                 &self.image,
-                standardised(&frame.image_statistics, &n.image_mean, &n.image_std),
+                standardised(&image_values, &n.image_mean, &n.image_std),
             ),
             (
                 &self.imu,
@@ -386,23 +391,31 @@ mod tests {
     use crate::muse::inputs::fit_normalisation;
     use crate::muse::ldl::LDL_DIM;
     use crate::muse::mamba::MambaConfig;
-    use crate::muse::model::{Modalities, MuseMode};
+    use crate::muse::model::{Modalities, ModelSpec, MuseMode};
     use crate::muse::predict::MuseEstimator;
     use crate::muse::synthetic::mis_scaled_flight;
-    use crate::muse::window::cut_window;
+    use crate::muse::window::{Window, cut_window};
     use burn::nn::Initializer;
+
+    const INPUTS: StreamInputs = StreamInputs::PRETRAINED;
+
+    fn config(mode: MuseMode, layout: TokenLayout, window: &Window) -> MuseConfig {
+        let spec = ModelSpec {
+            mode,
+            layout,
+            modalities: Modalities::ALL,
+            inputs: INPUTS,
+        };
+        let normalisation = fit_normalisation(std::slice::from_ref(window), INPUTS);
+        MuseConfig::paper(spec, normalisation, "test".into())
+    }
     use burn::tensor::Device;
 
     #[test]
     fn streaming_gives_the_window_prediction_frame_by_frame() {
         let flight = mis_scaled_flight("stream", 60, 0.05, 0.002, 3);
-        let window = cut_window(&flight, 5, 40);
-        let mut config = MuseConfig::paper(
-            MuseMode::NonZeroMean,
-            TokenLayout::Interleaved,
-            Modalities::ALL,
-            fit_normalisation(std::slice::from_ref(&window)),
-        );
+        let window = cut_window(&flight, 5, 40, INPUTS);
+        let mut config = config(MuseMode::NonZeroMean, TokenLayout::Interleaved, &window);
         config.mamba = MambaConfig {
             width: 32,
             blocks: 2,
@@ -453,13 +466,8 @@ mod tests {
     #[test]
     fn concatenated_layout_cannot_stream() {
         let flight = mis_scaled_flight("stream", 20, 0.05, 0.002, 3);
-        let window = cut_window(&flight, 0, 10);
-        let config = MuseConfig::paper(
-            MuseMode::ZeroMean,
-            TokenLayout::Concatenated,
-            Modalities::ALL,
-            fit_normalisation(std::slice::from_ref(&window)),
-        );
+        let window = cut_window(&flight, 0, 10, INPUTS);
+        let config = config(MuseMode::ZeroMean, TokenLayout::Concatenated, &window);
         let model = config.init(&Device::flex());
         assert_eq!(
             MuseStream::new(&model, &config).err(),

@@ -47,6 +47,8 @@ pub fn mis_scaled_flight(
                 image_statistics: std::array::from_fn(|_| rng.random_range(0.0..1.0)),
                 imu: [[0.0; IMU_CHANNELS]; IMU_SAMPLES_PER_FRAME]
                     .map(|slot| slot.map(|_| rng.random_range(-1.0..1.0))),
+                image_features: std::array::from_fn(|_| rng.random_range(0.0..2.0)),
+                imu_features: std::array::from_fn(|_| rng.random_range(0.0..2.0)),
                 fault_active: false,
             }
         })
@@ -61,12 +63,12 @@ pub fn mis_scaled_flight(
 mod tests {
     use super::*;
     use crate::muse::flight::IMAGE_STATISTICS_DIM;
-    use crate::muse::window::cut_window;
+    use crate::muse::window::{StreamInputs, cut_window};
 
     #[test]
     fn mis_scaled_flight_error_follows_the_displacement() {
         let flight = mis_scaled_flight("a", 120, 0.05, 0.0, 1);
-        let window = cut_window(&flight, 10, 100);
+        let window = cut_window(&flight, 10, 100, StreamInputs::PRETRAINED);
         let frame = 60;
         let displacement = flight.frames[10 + frame]
             .world_from_body_true

@@ -29,8 +29,8 @@ use super::evaluation::EmpiricalCovariances;
 use super::flight::FlightRecord;
 use super::inputs::{Batch, batch, fit_normalisation, precision_tensor};
 use super::loss::{Losses, losses};
-use super::model::{Modalities, Muse, MuseConfig, MuseMode, TokenLayout};
-use super::window::{WINDOW_FRAMES, Window, cut_window, window_starts};
+use super::model::{ModelSpec, Muse, MuseConfig, MuseMode};
+use super::window::{StreamInputs, WINDOW_FRAMES, Window, cut_window, window_starts};
 
 /// Errors of training and of loading a model directory.
 #[derive(Debug, thiserror::Error)]
@@ -79,17 +79,6 @@ fn file_error(path: &Path, error: impl std::fmt::Display) -> TrainError {
         path: path.to_path_buf(),
         message: error.to_string(),
     }
-}
-
-/// What a model is: its switches (the sizes are the paper's).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub struct ModelSpec {
-    /// Mean and covariance, or covariance only.
-    pub mode: MuseMode,
-    /// Token order.
-    pub layout: TokenLayout,
-    /// Streams seen.
-    pub modalities: Modalities,
 }
 
 /// How to train.
@@ -198,16 +187,26 @@ pub fn split_flights(
     flights: &[FlightRecord],
     every: usize,
 ) -> (Vec<&FlightRecord>, Vec<&FlightRecord>) {
-    let mut sorted: Vec<&FlightRecord> = flights.iter().collect();
-    sorted.sort_by(|a, b| a.name.cmp(&b.name));
+    split_by_name(flights, |f| &f.name, every)
+}
+
+/// `items` sorted by `name` and split: every `every`-th (1-based, at least
+/// the 2nd) is held out, and the last one when that holds out none.
+pub fn split_by_name<T>(
+    items: &[T],
+    name: impl Fn(&T) -> &str,
+    every: usize,
+) -> (Vec<&T>, Vec<&T>) {
+    let mut sorted: Vec<&T> = items.iter().collect();
+    sorted.sort_by(|a, b| name(a).cmp(name(b)));
     let every = every.max(2);
     let mut training = Vec::new();
     let mut validation = Vec::new();
-    for (k, flight) in sorted.into_iter().enumerate() {
+    for (k, item) in sorted.into_iter().enumerate() {
         if (k + 1) % every == 0 {
-            validation.push(flight)
+            validation.push(item)
         } else {
-            training.push(flight)
+            training.push(item)
         }
     }
     if validation.is_empty()
@@ -218,14 +217,20 @@ pub fn split_flights(
     (training, validation)
 }
 
-/// Every window of `frames` frames of `flights`, `stride` apart.
-pub fn windows_of(flights: &[&FlightRecord], frames: usize, stride: usize) -> Vec<Window> {
+/// Every window of `frames` frames of `flights`, `stride` apart, with the
+/// image and IMU inputs `inputs` chooses.
+pub fn windows_of(
+    flights: &[&FlightRecord],
+    frames: usize,
+    stride: usize,
+    inputs: StreamInputs,
+) -> Vec<Window> {
     flights
         .iter()
         .flat_map(|flight| {
             window_starts(flight.frames.len(), frames, stride)
                 .into_iter()
-                .map(|start| cut_window(flight, start, frames))
+                .map(|start| cut_window(flight, start, frames, inputs))
         })
         .collect()
 }
@@ -465,11 +470,14 @@ pub fn load_model(
     Ok((model, config))
 }
 
-/// Trains a model on `flights` into `dir`, or continues the training found
-/// there when `resume` is set; returns the final state.
+/// Trains a model on `flights` (whose encoder features came from the
+/// encoders named `encoders`) into `dir`, or continues the training found
+/// there when `resume` is set (with the spec stored there); returns the
+/// final state.
 pub fn train(
     flights: &[FlightRecord],
     spec: ModelSpec,
+    encoders: &str,
     options: TrainOptions,
     dir: &ModelDir,
     resume: bool,
@@ -479,8 +487,24 @@ pub fn train(
         return Err(TrainError::TooFewFlights(flights.len()));
     }
     let (training_flights, validation_flights) = split_flights(flights, options.validation_every);
-    let training = windows_of(&training_flights, WINDOW_FRAMES, options.window_stride);
-    let validation = windows_of(&validation_flights, WINDOW_FRAMES, options.window_stride);
+    let resuming = resume && dir.state().exists();
+    let inputs = if resuming {
+        read_json::<TrainingState>(&dir.state())?.spec.inputs
+    } else {
+        spec.inputs
+    };
+    let training = windows_of(
+        &training_flights,
+        WINDOW_FRAMES,
+        options.window_stride,
+        inputs,
+    );
+    let validation = windows_of(
+        &validation_flights,
+        WINDOW_FRAMES,
+        options.window_stride,
+        inputs,
+    );
     if training.is_empty() {
         return Err(TrainError::NoWindows {
             kind: "training",
@@ -495,7 +519,7 @@ pub fn train(
     }
     fs::create_dir_all(dir.path()).map_err(|e| file_error(dir.path(), e))?;
     let device = Device::flex().autodiff();
-    let (mut trainer, mut state) = if resume && dir.state().exists() {
+    let (mut trainer, mut state) = if resuming {
         let state: TrainingState = read_json(&dir.state())?;
         let (model, config) = load_model(dir, &dir.last_weights(), &device)?;
         let mut trainer = Trainer::with_model(model, config, state.options.clone(), &device);
@@ -504,10 +528,9 @@ pub fn train(
         (trainer, state)
     } else {
         let config = MuseConfig::paper(
-            spec.mode,
-            spec.layout,
-            spec.modalities,
-            fit_normalisation(&training),
+            spec,
+            fit_normalisation(&training, spec.inputs),
+            encoders.to_string(),
         );
         write_json(&dir.config(), &config)?;
         let empirical =
@@ -587,15 +610,19 @@ pub fn train(
 mod tests {
     use super::*;
     use crate::muse::mamba::MambaConfig;
+    use crate::muse::model::{Modalities, TokenLayout};
     use crate::muse::synthetic::mis_scaled_flight;
 
+    const INPUTS: StreamInputs = StreamInputs::PRETRAINED;
+
     fn small_config(windows: &[Window]) -> MuseConfig {
-        let mut config = MuseConfig::paper(
-            MuseMode::NonZeroMean,
-            TokenLayout::Concatenated,
-            Modalities::ALL,
-            fit_normalisation(windows),
-        );
+        let spec = ModelSpec {
+            mode: MuseMode::NonZeroMean,
+            layout: TokenLayout::Concatenated,
+            modalities: Modalities::ALL,
+            inputs: INPUTS,
+        };
+        let mut config = MuseConfig::paper(spec, fit_normalisation(windows, INPUTS), "test".into());
         config.image_dim = 32;
         config.imu_dim = 32;
         config.odometry_dim = 32;
@@ -611,7 +638,7 @@ mod tests {
     #[test]
     fn training_decreases_the_loss_and_overfits_a_tiny_set() {
         let flight = mis_scaled_flight("tiny", 160, 0.05, 0.002, 1);
-        let windows = windows_of(&[&flight], WINDOW_FRAMES, 10);
+        let windows = windows_of(&[&flight], WINDOW_FRAMES, 10, INPUTS);
         assert_eq!(windows.len(), 7);
         let options = TrainOptions {
             learning_rate_mean: 3e-3,
@@ -660,6 +687,7 @@ mod tests {
             mode: MuseMode::NonZeroMean,
             layout: TokenLayout::Concatenated,
             modalities: Modalities::ALL,
+            inputs: INPUTS,
         };
         let options = TrainOptions {
             epochs: 1,
@@ -669,6 +697,7 @@ mod tests {
         let first = train(
             &flights,
             spec,
+            "test",
             options.clone(),
             &model_dir,
             false,
@@ -689,8 +718,16 @@ mod tests {
         let mut state: TrainingState = read_json(&model_dir.state()).expect("training.json");
         state.options.epochs = 2;
         write_json(&model_dir.state(), &state).expect("training.json");
-        let resumed =
-            train(&flights, spec, options, &model_dir, true, &mut |_| {}).expect("resumed");
+        let resumed = train(
+            &flights,
+            spec,
+            "test",
+            options,
+            &model_dir,
+            true,
+            &mut |_| {},
+        )
+        .expect("resumed");
         assert_eq!(resumed.history.len(), 2);
         assert_eq!(
             resumed.history[0], first.history[0],
@@ -710,10 +747,12 @@ mod tests {
             mode: MuseMode::ZeroMean,
             layout: TokenLayout::Interleaved,
             modalities: Modalities::ALL,
+            inputs: INPUTS,
         };
         let error = train(
             &[mis_scaled_flight("only", 130, 0.0, 0.001, 1)],
             spec,
+            "test",
             TrainOptions::default(),
             &model_dir,
             false,

@@ -10,7 +10,10 @@
 //! truth needed at run time. `xi_s = 0` by construction.
 
 use nalgebra::{Matrix6, Vector6};
+use serde::{Deserialize, Serialize};
 
+use super::encoders::inertial::INERTIAL_FEATURE_DIM;
+use super::encoders::keypoint::KEYPOINT_FEATURE_DIM;
 use super::flight::{
     FlightRecord, FrameRecord, IMAGE_STATISTICS_DIM, IMU_CHANNELS, IMU_SAMPLES_PER_FRAME,
 };
@@ -19,8 +22,80 @@ use crate::lie::{SE3, se3, so3};
 /// Frames per window (the paper's `T = 100`; 5 s at 20 Hz).
 pub const WINDOW_FRAMES: usize = 100;
 
-/// Length of a frame's IMU token input: the frame's samples, flattened.
+/// Length of a frame's raw IMU token input: the frame's samples, flattened.
 pub const IMU_FEATURE_DIM: usize = IMU_SAMPLES_PER_FRAME * IMU_CHANNELS;
+
+/// What feeds the image tokens.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ImageInput {
+    /// The frozen SuperPoint-style encoder's features
+    /// ([`FrameRecord::image_features`]).
+    Keypoint,
+    /// The hand-built image and track statistics
+    /// ([`FrameRecord::image_statistics`]).
+    Statistics,
+}
+
+/// What feeds the IMU tokens.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ImuInput {
+    /// The frozen ResNet1D's features of the last second
+    /// ([`FrameRecord::imu_features`]).
+    Resnet,
+    /// The frame's own samples, flattened ([`FrameRecord::imu`]).
+    Samples,
+}
+
+/// The per-frame inputs of the image and IMU streams.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct StreamInputs {
+    /// Image tokens.
+    pub image: ImageInput,
+    /// IMU tokens.
+    pub imu: ImuInput,
+}
+
+impl StreamInputs {
+    /// The pretrained encoders on both streams (the paper's design).
+    pub const PRETRAINED: Self = Self {
+        image: ImageInput::Keypoint,
+        imu: ImuInput::Resnet,
+    };
+
+    /// Values per frame of the image input.
+    pub fn image_dim(&self) -> usize {
+        match self.image {
+            ImageInput::Keypoint => KEYPOINT_FEATURE_DIM,
+            ImageInput::Statistics => IMAGE_STATISTICS_DIM,
+        }
+    }
+
+    /// Values per frame of the IMU input.
+    pub fn imu_dim(&self) -> usize {
+        match self.imu {
+            ImuInput::Resnet => INERTIAL_FEATURE_DIM,
+            ImuInput::Samples => IMU_FEATURE_DIM,
+        }
+    }
+
+    /// `frame`'s image input, appended to `out`.
+    pub fn push_image(&self, frame: &FrameRecord, out: &mut Vec<f32>) {
+        match self.image {
+            ImageInput::Keypoint => out.extend_from_slice(&frame.image_features),
+            ImageInput::Statistics => out.extend_from_slice(&frame.image_statistics),
+        }
+    }
+
+    /// `frame`'s IMU input, appended to `out`.
+    pub fn push_imu(&self, frame: &FrameRecord, out: &mut Vec<f32>) {
+        match self.imu {
+            ImuInput::Resnet => out.extend_from_slice(&frame.imu_features),
+            ImuInput::Samples => out.extend(frame.imu.iter().flatten()),
+        }
+    }
+}
 
 /// Length of a frame's odometry token input: the VIO's motion since the
 /// window start (world displacement, m; rotation vector of `R_i R_s^T`,
@@ -58,9 +133,9 @@ pub struct Window {
     /// The VIO's covariance as it reports it, `Sigma_i` (of the error since
     /// its own start): the filter baseline as the paper uses MSCKF's.
     pub vio_covariance_absolute: Vec<Matrix6<f64>>,
-    /// Image token inputs, `[frames][IMAGE_STATISTICS_DIM]`, row-major.
+    /// Image token inputs, `[frames][StreamInputs::image_dim]`, row-major.
     pub image: Vec<f32>,
-    /// IMU token inputs, `[frames][IMU_FEATURE_DIM]`.
+    /// IMU token inputs, `[frames][StreamInputs::imu_dim]`.
     pub imu: Vec<f32>,
     /// Odometry token inputs, `[frames][ODOMETRY_FEATURE_DIM]`.
     pub odometry: Vec<f32>,
@@ -94,11 +169,12 @@ pub fn window_starts(frames: usize, len: usize, stride: usize) -> Vec<usize> {
     (0..=frames - len).step_by(stride).collect()
 }
 
-/// The window of `len` frames starting at frame `start` of `flight`.
+/// The window of `len` frames starting at frame `start` of `flight`, with
+/// the image and IMU inputs `inputs` chooses.
 ///
 /// # Panics
 /// When `start + len` exceeds the flight (a caller's indexing error).
-pub fn cut_window(flight: &FlightRecord, start: usize, len: usize) -> Window {
+pub fn cut_window(flight: &FlightRecord, start: usize, len: usize, inputs: StreamInputs) -> Window {
     let frames = &flight.frames[start..start + len];
     let anchor = &frames[0];
     let vio_from_true = anchor.world_from_body_vio * anchor.world_from_body_true.inverse();
@@ -110,8 +186,8 @@ pub fn cut_window(flight: &FlightRecord, start: usize, len: usize) -> Window {
         errors: Vec::with_capacity(len),
         vio_covariance: Vec::with_capacity(len),
         vio_covariance_absolute: Vec::with_capacity(len),
-        image: Vec::with_capacity(len * IMAGE_STATISTICS_DIM),
-        imu: Vec::with_capacity(len * IMU_FEATURE_DIM),
+        image: Vec::with_capacity(len * inputs.image_dim()),
+        imu: Vec::with_capacity(len * inputs.imu_dim()),
         odometry: Vec::with_capacity(len * ODOMETRY_FEATURE_DIM),
         fault_active: Vec::with_capacity(len),
     };
@@ -124,8 +200,8 @@ pub fn cut_window(flight: &FlightRecord, start: usize, len: usize) -> Window {
         ));
         window.world_from_body_vio.push(frame.world_from_body_vio);
         window.world_from_body_true.push(world_from_body_true);
-        window.image.extend_from_slice(&frame.image_statistics);
-        window.imu.extend(frame.imu.iter().flatten());
+        inputs.push_image(frame, &mut window.image);
+        inputs.push_imu(frame, &mut window.imu);
         window
             .odometry
             .extend(odometry_features(frame, anchor, &covariance));
@@ -191,6 +267,8 @@ pub(super) fn odometry_features(
 mod tests {
     use super::*;
     use crate::muse::flight::{IMAGE_STATISTICS_DIM, IMU_CHANNELS, IMU_SAMPLES_PER_FRAME};
+
+    const INPUTS: StreamInputs = StreamInputs::PRETRAINED;
     use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
     fn pose(x: f64, y: f64, z: f64, yaw: f64) -> SE3 {
@@ -218,6 +296,8 @@ mod tests {
                     world_from_body_true: truth,
                     image_statistics: [0.5; IMAGE_STATISTICS_DIM],
                     imu: [[0.1; IMU_CHANNELS]; IMU_SAMPLES_PER_FRAME],
+                    image_features: [0.25; KEYPOINT_FEATURE_DIM],
+                    imu_features: [i as f32; INERTIAL_FEATURE_DIM],
                     fault_active: i == 3,
                 }
             })
@@ -230,7 +310,7 @@ mod tests {
 
     #[test]
     fn window_start_has_zero_error_whatever_the_worlds() {
-        let window = cut_window(&flight(30, 0.0), 7, 10);
+        let window = cut_window(&flight(30, 0.0), 7, 10, INPUTS);
         assert_eq!(window.len(), 10);
         for error in &window.errors {
             assert!(error.norm() < 1e-12, "error {error} without drift");
@@ -246,7 +326,7 @@ mod tests {
     #[test]
     fn drift_shows_as_a_world_translation_error_that_corrects_the_vio() {
         let drift = 0.01;
-        let window = cut_window(&flight(30, drift), 5, 10);
+        let window = cut_window(&flight(30, drift), 5, 10, INPUTS);
         for (k, error) in window.errors.iter().enumerate() {
             let expected = Vector6::new(-drift * k as f64, 0.0, 0.0, 0.0, 0.0, 0.0);
             assert!((error - expected).norm() < 1e-12, "frame {k}: {error}");
@@ -260,7 +340,7 @@ mod tests {
     #[test]
     fn odometry_features_hold_the_motion_and_the_covariance_growth() {
         let data = flight(30, 0.0);
-        let window = cut_window(&data, 4, 10);
+        let window = cut_window(&data, 4, 10, INPUTS);
         let row =
             |k: usize| &window.odometry[k * ODOMETRY_FEATURE_DIM..(k + 1) * ODOMETRY_FEATURE_DIM];
         assert!(
@@ -285,7 +365,29 @@ mod tests {
         assert!((window.vio_covariance[3] - Matrix6::identity() * 3e-4).norm() < 1e-12);
         assert!(window.vio_covariance[0].symmetric_eigenvalues().min() > 0.0);
         assert_eq!(window.fault_active.iter().filter(|&&f| f).count(), 0);
-        assert!(cut_window(&data, 0, 10).has_fault());
+        assert!(cut_window(&data, 0, 10, INPUTS).has_fault());
+    }
+
+    #[test]
+    fn windows_carry_the_chosen_image_and_imu_inputs() {
+        let data = flight(30, 0.0);
+        let pretrained = cut_window(&data, 2, 10, INPUTS);
+        assert_eq!(pretrained.image.len(), 10 * KEYPOINT_FEATURE_DIM);
+        assert_eq!(pretrained.imu.len(), 10 * INERTIAL_FEATURE_DIM);
+        assert_eq!(
+            pretrained.imu[INERTIAL_FEATURE_DIM], 3.0,
+            "frame 3's features"
+        );
+        let raw = StreamInputs {
+            image: ImageInput::Statistics,
+            imu: ImuInput::Samples,
+        };
+        let window = cut_window(&data, 2, 10, raw);
+        assert_eq!(window.image.len(), 10 * IMAGE_STATISTICS_DIM);
+        assert_eq!(window.imu.len(), 10 * IMU_FEATURE_DIM);
+        assert!(window.image.iter().all(|&v| v == 0.5));
+        assert_eq!(window.errors, pretrained.errors);
+        assert_eq!(window.odometry, pretrained.odometry);
     }
 
     #[test]
