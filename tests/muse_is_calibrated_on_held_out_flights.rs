@@ -1,4 +1,5 @@
-//! The shipped MUSE model (`models/muse-default`, trained on
+//! The shipped MUSE models (`models/muse-default`, non-zero-mean, and
+//! `models/muse-zero-mean`, both trained on
 //! `scenarios/suites/muse_train.toml`) on the held-out flights of
 //! `scenarios/suites/muse_test.toml` (seeds and fault windows never used in
 //! training): flown, rendered and run through the toy VIO here, then scored
@@ -18,6 +19,7 @@ use muse_scenarios::generate::generate;
 use muse_scenarios::suite::Suite;
 
 const MODEL: &str = "models/muse-default";
+const ZERO_MEAN_MODEL: &str = "models/muse-zero-mean";
 
 fn held_out_flights() -> Vec<FlightRecord> {
     let suite =
@@ -50,6 +52,8 @@ fn score<'a>(method: &str, scores: &'a [MethodScore]) -> &'a MethodScore {
 
 #[test]
 fn muse_is_better_calibrated_than_the_baselines_and_does_no_harm() {
+    // The non-zero-mean model against both baselines; the zero-mean model's
+    // likelihood against the empirical covariance's.
     let estimator = MuseEstimator::load(Path::new(MODEL)).unwrap_or_else(|e| panic!("{e}"));
     let empirical: EmpiricalCovariances =
         read_json(&ModelDir::new(MODEL).empirical()).unwrap_or_else(|e| panic!("{e}"));
@@ -75,9 +79,35 @@ fn muse_is_better_calibrated_than_the_baselines_and_does_no_harm() {
         );
         results.push((subset, scores));
     }
+    let zero_mean =
+        MuseEstimator::load(Path::new(ZERO_MEAN_MODEL)).unwrap_or_else(|e| panic!("{e}"));
+    let all_flights: Vec<&FlightRecord> = flights.iter().collect();
+    let chunks = evaluation_chunks(&all_flights, zero_mean.config().inputs);
+    let zero_mean_scores =
+        score_methods(&zero_mean, Some(&empirical), &chunks).unwrap_or_else(|e| panic!("{e}"));
+    println!(
+        "zero-mean model, all held-out flights:\n{}",
+        markdown_table(&zero_mean_scores)
+    );
     let [(_, all), (_, clean), (_, faulted)] = &results[..] else {
         unreachable!("three subsets")
     };
+    let zero_mean = score("MUSE", &zero_mean_scores);
+    let empirical_ll = score("empirical covariance", all)
+        .metrics
+        .mean_log_likelihood;
+    assert!(
+        zero_mean.metrics.mean_log_likelihood >= empirical_ll,
+        "LL: zero-mean MUSE {} empirical {empirical_ll}",
+        zero_mean.metrics.mean_log_likelihood
+    );
+    assert_eq!(
+        zero_mean.metrics.translation_rmse_m,
+        score("raw VIO + filter covariance", all)
+            .metrics
+            .translation_rmse_m,
+        "a zero-mean model leaves the poses as they are"
+    );
     let muse = score("MUSE", all);
     let filter = score("raw VIO + filter covariance", all);
     let empirical = score("empirical covariance", all);
