@@ -99,20 +99,16 @@ pub fn run_pretrain_command(args: &PretrainArgs) -> Result<()> {
                 );
             }
             reading.finish_and_clear();
-            let baseline = |training: &[(Thumbnail, KeypointLabels)],
-                            validation: &[(Thumbnail, KeypointLabels)]| {
-                let labels = |set: &[(Thumbnail, KeypointLabels)]| {
-                    set.iter().map(|s| s.1).collect::<Vec<_>>()
-                };
-                prior_cross_entropy(&labels(training), &labels(validation))
-            };
             pretrain(
                 "keypoint",
                 &runs,
                 &options,
                 KeypointEncoder::new,
                 |m: &KeypointEncoder, s: &[&(Thumbnail, KeypointLabels)], d| m.loss(s, d),
-                ("cross-entropy of the training class frequencies", baseline),
+                (
+                    "cross-entropy of the training class frequencies",
+                    prior_cross_entropy,
+                ),
                 &args.out.join(KEYPOINT_WEIGHTS),
             )
         }

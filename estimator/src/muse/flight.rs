@@ -281,12 +281,12 @@ fn run_vio_observing_images(
         imu.push_through(&mut vio, frame.timestamp_ns)?;
         let left = read_gray_png(&frame.left)?;
         let right = read_gray_png(&frame.right)?;
-        statistics.push((
+        statistics.push(Some((
             CameraStatistics::of(&left),
             CameraStatistics::of(&right),
             Thumbnail::of(&left),
             Thumbnail::of(&right),
-        ));
+        )));
         estimates.extend(vio.push_frame(frame.timestamp_ns, &left, &right)?);
         progress(done + 1, input.frames.len());
     }
@@ -298,7 +298,8 @@ fn run_vio_observing_images(
                 .frames
                 .binary_search_by_key(&estimate.timestamp_ns, |f| f.timestamp_ns)
                 .ok()?;
-            let (left, right, left_thumbnail, right_thumbnail) = statistics[index].clone();
+            // Each frame has at most one estimate: its thumbnails move out.
+            let (left, right, left_thumbnail, right_thumbnail) = statistics[index].take()?;
             Some(ObservedFrame {
                 estimate,
                 left,

@@ -487,12 +487,14 @@ pub fn train(
         return Err(TrainError::TooFewFlights(flights.len()));
     }
     let (training_flights, validation_flights) = split_flights(flights, options.validation_every);
-    let resuming = resume && dir.state().exists();
-    let inputs = if resuming {
-        read_json::<TrainingState>(&dir.state())?.spec.inputs
+    let stored: Option<TrainingState> = if resume && dir.state().exists() {
+        Some(read_json(&dir.state())?)
     } else {
-        spec.inputs
+        None
     };
+    let inputs = stored
+        .as_ref()
+        .map_or(spec.inputs, |state| state.spec.inputs);
     let training = windows_of(
         &training_flights,
         WINDOW_FRAMES,
@@ -519,8 +521,7 @@ pub fn train(
     }
     fs::create_dir_all(dir.path()).map_err(|e| file_error(dir.path(), e))?;
     let device = Device::flex().autodiff();
-    let (mut trainer, mut state) = if resuming {
-        let state: TrainingState = read_json(&dir.state())?;
+    let (mut trainer, mut state) = if let Some(state) = stored {
         let (model, config) = load_model(dir, &dir.last_weights(), &device)?;
         let mut trainer = Trainer::with_model(model, config, state.options.clone(), &device);
         trainer.optimizer_mean = load_optimizer(trainer.optimizer_mean, &dir.optimizer("mean"))?;

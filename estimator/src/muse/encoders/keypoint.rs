@@ -262,11 +262,14 @@ fn thumbnails_tensor<'a>(
 }
 
 /// The cross-entropy of predicting every cell by the class frequencies of
-/// `fitted` (with add-one smoothing), on `evaluated`: the bar a detector
-/// that looks at the image has to beat.
-pub fn prior_cross_entropy(fitted: &[KeypointLabels], evaluated: &[KeypointLabels]) -> f64 {
+/// `fitted`'s labels (with add-one smoothing), on `evaluated`'s: the bar a
+/// detector that looks at the image has to beat.
+pub fn prior_cross_entropy(
+    fitted: &[(Thumbnail, KeypointLabels)],
+    evaluated: &[(Thumbnail, KeypointLabels)],
+) -> f64 {
     let mut counts = [1.0f64; KEYPOINT_CLASSES];
-    for labels in fitted {
+    for (_, labels) in fitted {
         for &class in labels {
             counts[usize::from(class)] += 1.0;
         }
@@ -275,7 +278,7 @@ pub fn prior_cross_entropy(fitted: &[KeypointLabels], evaluated: &[KeypointLabel
     let cells = evaluated.len() * CELLS_X * CELLS_Y;
     let sum: f64 = evaluated
         .iter()
-        .flatten()
+        .flat_map(|(_, labels)| labels)
         .map(|&class| -(counts[usize::from(class)] / total).ln())
         .sum();
     sum / cells.max(1) as f64
@@ -412,9 +415,7 @@ mod tests {
         let loss =
             |m: &KeypointEncoder, s: &[&(Thumbnail, KeypointLabels)], d: &Device| m.loss(s, d);
         let (trained, history) = fit_briefly(KeypointEncoder::new, &training, &validation, 3, loss);
-        let labels =
-            |set: &[(Thumbnail, KeypointLabels)]| set.iter().map(|s| s.1).collect::<Vec<_>>();
-        let prior = prior_cross_entropy(&labels(&training), &labels(&validation));
+        let prior = prior_cross_entropy(&training, &validation);
         println!("prior {prior}, trained {trained}, {history:?}");
         assert!(
             history[0].training_loss > history[7].training_loss,
