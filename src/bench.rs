@@ -11,7 +11,9 @@ use muse_estimator::muse::encoders::FeatureEncoders;
 use muse_estimator::muse::encoders::inertial::{INERTIAL_WINDOW_SAMPLES, ImuWindow};
 use muse_estimator::muse::encoders::keypoint::Thumbnail;
 use muse_estimator::muse::inputs::{batch, fit_normalisation};
-use muse_estimator::muse::model::{Modalities, ModelSpec, MuseConfig, MuseMode, TokenLayout};
+use muse_estimator::muse::model::{
+    CovarianceBase, Modalities, ModelSpec, MuseConfig, MuseMode, TokenLayout,
+};
 use muse_estimator::muse::stream::MuseStream;
 use muse_estimator::muse::synthetic::mis_scaled_flight;
 use muse_estimator::muse::train::{TrainOptions, Trainer, windows_of};
@@ -160,6 +162,7 @@ fn synthetic_windows(count: usize) -> (Vec<Window>, MuseConfig) {
         layout: TokenLayout::Concatenated,
         modalities: Modalities::ALL,
         inputs: StreamInputs::PRETRAINED,
+        covariance_base: CovarianceBase::Free,
     };
     let windows = windows_of(&[&flight], WINDOW_FRAMES, 1, spec.inputs);
     let config = MuseConfig::paper(
@@ -209,7 +212,13 @@ pub fn bench_inference(repeats: usize) -> Result<()> {
         .build()
         .context("a one-thread pool for the benchmark")?;
     let wall_s: Vec<f64> = one_thread.install(|| {
-        let input = batch(&[&windows[0]], &config.normalisation, &device).input;
+        let input = batch(
+            &[&windows[0]],
+            &config.normalisation,
+            config.covariance_base,
+            &device,
+        )
+        .input;
         model.forward(&input);
         (0..repeats.max(1))
             .map(|_| {

@@ -27,7 +27,7 @@ use muse_estimator::muse::evaluation::{
 use muse_estimator::muse::flight::{
     FlightRecord, FrameRecord, flight_name, load_flight, with_external_estimates,
 };
-use muse_estimator::muse::model::{Modalities, ModelSpec, MuseMode, TokenLayout};
+use muse_estimator::muse::model::{CovarianceBase, Modalities, ModelSpec, MuseMode, TokenLayout};
 use muse_estimator::muse::predict::{CorrectedPose, MuseEstimator, correct_flight};
 use muse_estimator::muse::train::{ModelDir, TrainOptions, TrainProgress, read_json, train};
 use muse_estimator::muse::window::{ImageInput, ImuInput, StreamInputs, WINDOW_FRAMES};
@@ -202,6 +202,11 @@ pub struct TrainArgs {
     /// raw samples.
     #[arg(long, default_value = "resnet", value_parser = ["resnet", "samples"])]
     imu_encoder: String,
+    /// The covariance predicted outright (free, the paper's) or as a
+    /// correction of the VIO's reported covariance (filter; the VIO's
+    /// covariance is then needed at run time too).
+    #[arg(long, default_value = "free", value_parser = ["free", "filter"])]
+    covariance_base: String,
     /// Passes over the training windows.
     #[arg(long, default_value_t = TrainOptions::default().epochs)]
     epochs: usize,
@@ -248,6 +253,11 @@ pub fn run_train_command(args: &TrainArgs) -> Result<()> {
             } else {
                 ImuInput::Resnet
             },
+        },
+        covariance_base: if args.covariance_base == "filter" {
+            CovarianceBase::Filter
+        } else {
+            CovarianceBase::Free
         },
     };
     let options = TrainOptions {
@@ -321,7 +331,8 @@ pub struct EvalArgs {
     #[arg(long, value_name = "EST.tum")]
     vio: Option<PathBuf>,
     /// That VIO's pose covariances (`muse vio --cov` format, MUSE
-    /// convention); without it the covariance features are a constant.
+    /// convention); without it the covariance features are a constant, and
+    /// a model trained with `--covariance-base filter` is refused.
     #[arg(long, value_name = "COV.csv", requires = "vio")]
     cov: Option<PathBuf>,
     /// Where to write, per flight, the corrected trajectory (TUM) and
@@ -382,6 +393,15 @@ pub fn run_eval_command(args: &EvalArgs) -> Result<()> {
     } else {
         None
     };
+    if let (Some(vio), None, CovarianceBase::Filter) =
+        (&args.vio, &args.cov, estimator.config().covariance_base)
+    {
+        bail!(
+            "{}: the model predicts its covariance relative to the VIO's (covariance base filter), but no --cov was given for {}",
+            args.model.display(),
+            vio.display()
+        );
+    }
     let (flights, encoders) = eval_flights(args)?;
     let trained_on = &estimator.config().encoders;
     if *trained_on != encoders {

@@ -1,8 +1,10 @@
 //! `muse eval` as a plugin user runs it: another VIO's poses and
 //! covariances on a run (here `muse vio`'s files, read back as any VIO's)
 //! are corrected by the shipped model into a TUM trajectory and a
-//! covariance file, with the metrics table; a model trained on other
-//! encoders' features is refused, naming both fingerprints.
+//! covariance file, with the metrics table; the same poses without their
+//! covariances are refused (the model corrects the VIO's covariance), and
+//! so is a model trained on other encoders' features, naming both
+//! fingerprints.
 
 mod common;
 
@@ -43,21 +45,28 @@ fn eval_corrects_an_external_vio_and_refuses_a_model_of_other_encoders() {
     ]);
     assert!(output.status.success(), "{}", text(&output));
 
-    let out = dir.path().join("corrected");
     let model = model();
-    let output = muse(&[
-        "eval",
-        "--model",
-        model.to_str().unwrap(),
-        "--dataset",
-        run.to_str().unwrap(),
-        "--vio",
-        estimate.to_str().unwrap(),
-        "--cov",
-        covariance.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    // `muse eval` of the shipped model on the other VIO's poses, with or
+    // without their covariances.
+    let eval_external = |with_covariances: bool, out: &Path| {
+        let mut args = vec![
+            "eval",
+            "--model",
+            model.to_str().unwrap(),
+            "--dataset",
+            run.to_str().unwrap(),
+            "--vio",
+            estimate.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        if with_covariances {
+            args.extend(["--cov", covariance.to_str().unwrap()]);
+        }
+        muse(&args)
+    };
+    let out = dir.path().join("corrected");
+    let output = eval_external(true, &out);
     let report = text(&output);
     assert!(output.status.success(), "{report}");
     println!("{report}");
@@ -97,6 +106,15 @@ fn eval_corrects_an_external_vio_and_refuses_a_model_of_other_encoders() {
         );
     }
     assert!(out.join("metrics.md").exists());
+
+    // The shipped model predicts its covariance relative to the VIO's: the
+    // same poses without their covariances are refused, nothing written.
+    let bare = dir.path().join("without_covariances");
+    let output = eval_external(false, &bare);
+    let report = text(&output);
+    assert!(!output.status.success(), "{report}");
+    assert!(report.contains("no --cov was given"), "{report}");
+    assert!(!bare.exists());
 
     let other = dir.path().join("other_model");
     std::fs::create_dir(&other).unwrap();

@@ -52,8 +52,9 @@ fn score<'a>(method: &str, scores: &'a [MethodScore]) -> &'a MethodScore {
 
 #[test]
 fn muse_is_better_calibrated_than_the_baselines_and_does_no_harm() {
-    // The non-zero-mean model against both baselines; the zero-mean model's
-    // likelihood against the empirical covariance's.
+    // The non-zero-mean model against both baselines (ENCE below, LL
+    // above); the zero-mean model's likelihood against the empirical
+    // covariance's.
     let estimator = MuseEstimator::load(Path::new(MODEL)).unwrap_or_else(|e| panic!("{e}"));
     let empirical: EmpiricalCovariances =
         read_json(&ModelDir::new(MODEL).empirical()).unwrap_or_else(|e| panic!("{e}"));
@@ -119,9 +120,11 @@ fn muse_is_better_calibrated_than_the_baselines_and_does_no_harm() {
         empirical.metrics.ence
     );
     assert!(
-        muse.metrics.mean_log_likelihood > empirical.metrics.mean_log_likelihood,
-        "LL: MUSE {} empirical {}",
+        muse.metrics.mean_log_likelihood > filter.metrics.mean_log_likelihood
+            && muse.metrics.mean_log_likelihood > empirical.metrics.mean_log_likelihood,
+        "LL: MUSE {} filter {} empirical {}",
         muse.metrics.mean_log_likelihood,
+        filter.metrics.mean_log_likelihood,
         empirical.metrics.mean_log_likelihood
     );
     // Calibrated: the chunks' mean NEES near its expectation of 6.

@@ -4,7 +4,7 @@
 use burn::tensor::{Device, Tensor, TensorData};
 use nalgebra::{Matrix6, Vector6};
 
-use super::model::{MuseInput, Normalisation};
+use super::model::{CovarianceBase, MuseInput, Normalisation};
 use super::window::{ODOMETRY_FEATURE_DIM, StreamInputs, Window};
 
 /// Deviation below which a feature counts as constant (its deviation is then
@@ -118,13 +118,34 @@ pub struct Batch {
     pub input: MuseInput,
     /// `xi / target_scale`, `[batch, frames, 6]`.
     pub target: Tensor<3>,
+    /// For a [`CovarianceBase::Filter`] model, the covariance base of each
+    /// frame in normalised units.
+    pub base: Option<CovarianceBaseTensors>,
 }
 
-/// The network input of `windows` (all of one length) on `device`.
+/// Per frame `A = diag(target_scale)^-1 F` of a [`CovarianceBase::Filter`]
+/// model (`F` the Cholesky factor of the VIO covariance), so that the
+/// normalised covariance is `A (L D L^T) A^T`.
+#[derive(Debug, Clone)]
+pub struct CovarianceBaseTensors {
+    /// `A^-1`, lower triangular, `[batch, frames, 6, 6]`: whitens a
+    /// normalised residual before the LDL likelihood.
+    pub whitening: Tensor<4>,
+    /// `ln det A`, `[batch, frames]`: the likelihood's volume term.
+    pub log_det: Tensor<2>,
+}
+
+/// The network input of `windows` (all of one length) on `device`, with
+/// the covariance base `base` of the model it is for.
 ///
 /// # Panics
 /// When `windows` is empty or the windows' lengths differ.
-pub fn batch(windows: &[&Window], normalisation: &Normalisation, device: &Device) -> Batch {
+pub fn batch(
+    windows: &[&Window],
+    normalisation: &Normalisation,
+    base: CovarianceBase,
+    device: &Device,
+) -> Batch {
     let frames = windows[0].len();
     assert!(
         windows.iter().all(|w| w.len() == frames),
@@ -160,6 +181,41 @@ pub fn batch(windows: &[&Window], normalisation: &Normalisation, device: &Device
             odometry: tensor(odometry, ODOMETRY_FEATURE_DIM),
         },
         target: tensor(target, 6),
+        base: (base == CovarianceBase::Filter)
+            .then(|| base_tensors(windows, normalisation, device)),
+    }
+}
+
+/// The normalised covariance base of every frame of `windows`.
+fn base_tensors(
+    windows: &[&Window],
+    normalisation: &Normalisation,
+    device: &Device,
+) -> CovarianceBaseTensors {
+    let frames = windows[0].len();
+    let mut whitening = Vec::with_capacity(windows.len() * frames * 36);
+    let mut log_det = Vec::with_capacity(windows.len() * frames);
+    let inverse_scale = Matrix6::from_diagonal(&Vector6::from(normalisation.target_scale))
+        .try_inverse()
+        .unwrap_or_else(Matrix6::identity);
+    for window in windows {
+        for covariance in &window.vio_covariance_absolute {
+            let factor =
+                inverse_scale * normalisation.covariance_factor(CovarianceBase::Filter, covariance);
+            log_det.push(factor.diagonal().iter().map(|d| d.ln()).sum::<f64>() as f32);
+            let inverse = factor
+                .solve_lower_triangular(&Matrix6::identity())
+                .unwrap_or_else(Matrix6::identity);
+            // Row-major, as the tensor reads it.
+            whitening.extend(inverse.transpose().iter().map(|&v| v as f32));
+        }
+    }
+    CovarianceBaseTensors {
+        whitening: Tensor::from_data(
+            TensorData::new(whitening, [windows.len(), frames, 6, 6]),
+            device,
+        ),
+        log_det: Tensor::from_data(TensorData::new(log_det, [windows.len(), frames]), device),
     }
 }
 

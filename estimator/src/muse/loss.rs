@@ -13,10 +13,13 @@
 //!   we take its P-norm).
 //! - `L_nll`: the mean Gaussian negative log-likelihood of `xi` under `(mu,
 //!   Sigma)`. The mean enters detached, so that the covariance loss never
-//!   moves the mean (the decoupled optimisation of the paper).
+//!   moves the mean (the decoupled optimisation of the paper). With a
+//!   covariance base `A` (`Sigma = A (L D L^T) A^T`) the residual is
+//!   whitened by `A^-1` first and `ln det A` added.
 
 use burn::tensor::{Tensor, s};
 
+use super::inputs::CovarianceBaseTensors;
 use super::ldl::negative_log_likelihood;
 
 /// The smoothness weight `lambda_s` of the paper.
@@ -55,8 +58,14 @@ fn weighted_square(v: Tensor<3>, precision: &Tensor<2>) -> Tensor<2> {
 
 /// The three loss terms for predicted `mean` and `ldl` against the
 /// normalised errors `target` (`[batch, frames, 6]` each; `ldl`
-/// `[batch, frames, 21]`).
-pub fn losses(mean: Tensor<3>, ldl: Tensor<3>, target: Tensor<3>, precision: &Tensor<2>) -> Losses {
+/// `[batch, frames, 21]`), the covariance relative to `base` when given.
+pub fn losses(
+    mean: Tensor<3>,
+    ldl: Tensor<3>,
+    target: Tensor<3>,
+    precision: &Tensor<2>,
+    base: Option<&CovarianceBaseTensors>,
+) -> Losses {
     let [_, frames, _] = target.dims();
     let residual = target.clone() - mean.clone();
     let geodesic = (weighted_square(residual.clone(), precision)
@@ -70,7 +79,18 @@ pub fn losses(mean: Tensor<3>, ldl: Tensor<3>, target: Tensor<3>, precision: &Te
     } else {
         Tensor::zeros([1], &target.device())
     };
-    let nll = negative_log_likelihood(target - mean.detach(), ldl).mean();
+    let residual = target - mean.detach();
+    let nll = match base {
+        None => negative_log_likelihood(residual, ldl),
+        Some(base) => {
+            let [batch, frames, _] = residual.dims();
+            let whitened = (base.whitening.clone() * residual.unsqueeze_dim::<4>(2))
+                .sum_dim(3)
+                .reshape([batch, frames, 6]);
+            negative_log_likelihood(whitened, ldl) + base.log_det.clone()
+        }
+    }
+    .mean();
     Losses {
         geodesic,
         smoothness,
@@ -100,9 +120,9 @@ mod tests {
         );
         let zero = Tensor::<3>::zeros([2, 10, 6], &device);
         let ldl = Tensor::<3>::zeros([2, 10, 21], &device);
-        let none = losses(zero, ldl.clone(), target.clone(), &precision);
+        let none = losses(zero, ldl.clone(), target.clone(), &precision, None);
         assert!(scalar(none.geodesic).abs() < 1e-6);
-        let perfect = losses(target.clone(), ldl, target.clone(), &precision);
+        let perfect = losses(target.clone(), ldl, target.clone(), &precision, None);
         let expected = -0.5 * scalar(target.powi_scalar(2).sum_dim(2).mean());
         assert!((scalar(perfect.geodesic) - expected).abs() < 1e-4);
         assert!(scalar(perfect.smoothness).abs() < 1e-10);
@@ -121,7 +141,7 @@ mod tests {
             ),
             &device,
         );
-        let grads = losses(mean.clone(), ldl.clone(), target, &precision)
+        let grads = losses(mean.clone(), ldl.clone(), target, &precision, None)
             .nll
             .backward();
         assert!(
@@ -135,6 +155,54 @@ mod tests {
                 .max()
                 .into_scalar::<f32>()
                 > 0.0
+        );
+    }
+
+    #[test]
+    fn nll_on_a_covariance_base_is_the_gaussian_nll_of_the_based_covariance() {
+        use crate::muse::ldl::covariance_from_ldl;
+        use nalgebra::{Matrix6, Vector6};
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let device = Device::flex();
+        let frames = 4;
+        let (mut residuals, mut ldls, mut whitening, mut log_dets) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let mut expected = 0.0;
+        for _ in 0..frames {
+            let base = Matrix6::<f64>::from_fn(|r, c| match r.cmp(&c) {
+                std::cmp::Ordering::Greater => rng.random_range(-1.0..1.0),
+                std::cmp::Ordering::Equal => rng.random_range(0.1..3.0),
+                std::cmp::Ordering::Less => 0.0,
+            });
+            let ldl: Vec<f32> = (0..21).map(|_| rng.random_range(-1.0f32..1.0)).collect();
+            let residual = Vector6::<f64>::from_fn(|_, _| rng.random_range(-2.0..2.0));
+            let covariance = base * covariance_from_ldl(&ldl) * base.transpose();
+            let mahalanobis = residual.dot(&(covariance.try_inverse().expect("SPD") * residual));
+            expected += 0.5 * (mahalanobis + covariance.determinant().ln())
+                + 3.0 * (2.0 * std::f64::consts::PI).ln();
+            let inverse = base.try_inverse().expect("triangular");
+            whitening.extend(inverse.transpose().iter().map(|&v| v as f32));
+            log_dets.push(base.diagonal().iter().map(|d| d.ln()).sum::<f64>() as f32);
+            residuals.extend(residual.iter().map(|&v| v as f32));
+            ldls.extend(ldl);
+        }
+        expected /= frames as f64;
+        let base = CovarianceBaseTensors {
+            whitening: Tensor::from_data(TensorData::new(whitening, [1, frames, 6, 6]), &device),
+            log_det: Tensor::from_data(TensorData::new(log_dets, [1, frames]), &device),
+        };
+        let target = Tensor::<3>::from_data(TensorData::new(residuals, [1, frames, 6]), &device);
+        let ldl = Tensor::<3>::from_data(TensorData::new(ldls, [1, frames, 21]), &device);
+        let precision = Tensor::<2>::from_data(
+            TensorData::new(Matrix6::<f32>::identity().as_slice().to_vec(), [6, 6]),
+            &device,
+        );
+        let zero = Tensor::<3>::zeros([1, frames, 6], &device);
+        let nll = scalar(losses(zero, ldl, target, &precision, Some(&base)).nll);
+        assert!(
+            (f64::from(nll) - expected).abs() < 1e-3 * expected.abs().max(1.0),
+            "{nll} against {expected}"
         );
     }
 }

@@ -27,7 +27,9 @@ use nalgebra::{Matrix6, Vector6};
 
 use super::ldl::{LDL_DIM, covariance_from_ldl};
 use super::mamba::{Mamba, MambaConfig};
-use super::window::{ODOMETRY_FEATURE_DIM, SKIP_FEATURE_DIM, StreamInputs};
+use super::window::{
+    ODOMETRY_FEATURE_DIM, SKIP_FEATURE_DIM, StreamInputs, with_eigenvalues_floored,
+};
 use crate::metrics::uncertainty::Gaussian6;
 
 /// What the network predicts.
@@ -38,6 +40,26 @@ pub enum MuseMode {
     NonZeroMean,
     /// Covariance only, the mean fixed at zero (for an accurate VIO).
     ZeroMean,
+}
+
+/// What the predicted covariance is relative to.
+///
+/// The paper's decoder predicts `Sigma` outright (`Free`): zero-initialised,
+/// it starts at the training errors' deviation. `Filter` makes the LDL
+/// decoder predict a correction of the VIO's own reported covariance `C`
+/// instead, the covariance counterpart of the mean's skip connection:
+/// `Sigma = F (L D L^T) F^T` with `F = chol(C)`, so that the
+/// zero-initialised decoder starts at the filter's covariance and learns
+/// where to widen, narrow or turn it. It needs the VIO's covariance at run
+/// time as well as in training.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CovarianceBase {
+    /// `Sigma` predicted outright (the paper).
+    #[default]
+    Free,
+    /// `Sigma` predicted relative to the VIO's reported covariance.
+    Filter,
 }
 
 /// How the three streams' tokens are ordered (module doc).
@@ -118,17 +140,44 @@ pub struct Normalisation {
 }
 
 impl Normalisation {
+    /// The factor `F` that maps the decoder's LDL covariance to physical
+    /// units (m, rad), `Sigma = F (L D L^T) F^T`: `diag(target_scale)` for a
+    /// [`CovarianceBase::Free`] model, the Cholesky factor of the frame's
+    /// VIO covariance `vio_covariance` for a [`CovarianceBase::Filter`]
+    /// one (eigenvalues raised to [`BASE_VARIANCE_FLOOR`] first, so that any
+    /// reported covariance gives a factor).
+    pub fn covariance_factor(
+        &self,
+        base: CovarianceBase,
+        vio_covariance: &Matrix6<f64>,
+    ) -> Matrix6<f64> {
+        match base {
+            CovarianceBase::Free => Matrix6::from_diagonal(&Vector6::from(self.target_scale)),
+            CovarianceBase::Filter => with_eigenvalues_floored(vio_covariance, BASE_VARIANCE_FLOOR)
+                .cholesky()
+                .map_or_else(
+                    || Matrix6::identity() * BASE_VARIANCE_FLOOR.sqrt(),
+                    |c| c.l(),
+                ),
+        }
+    }
+
     /// The Gaussian over `xi` in physical units (m, rad) of one frame's
-    /// network outputs: the normalised mean (6) and LDL parameters (21).
-    pub fn physical_gaussian(&self, mean: &[f32], ldl: &[f32]) -> Gaussian6 {
+    /// network outputs: the normalised mean (6) and LDL parameters (21),
+    /// with the covariance factor `factor` ([`Self::covariance_factor`]).
+    pub fn physical_gaussian(&self, mean: &[f32], ldl: &[f32], factor: &Matrix6<f64>) -> Gaussian6 {
         let scale = Vector6::from(self.target_scale);
-        let scale_matrix = Matrix6::from_diagonal(&scale);
+        let covariance = factor * covariance_from_ldl(ldl) * factor.transpose();
         Gaussian6 {
             mean: Vector6::from_fn(|k, _| f64::from(mean[k]) * scale[k]),
-            covariance: scale_matrix * covariance_from_ldl(ldl) * scale_matrix,
+            covariance: (covariance + covariance.transpose()) * 0.5,
         }
     }
 }
+
+/// Smallest eigenvalue of a VIO covariance used as a covariance base, m^2
+/// or rad^2 (a filter's first frames can report a near-singular one).
+pub const BASE_VARIANCE_FLOOR: f64 = 1e-10;
 
 /// What a model is: its switches (the sizes are the paper's).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -141,6 +190,10 @@ pub struct ModelSpec {
     pub modalities: Modalities,
     /// What feeds the image and IMU tokens.
     pub inputs: StreamInputs,
+    /// What the covariance is predicted relative to (`free` for trainings
+    /// saved before the switch existed).
+    #[serde(default)]
+    pub covariance_base: CovarianceBase,
 }
 
 /// The network's sizes and switches, saved beside its weights.
@@ -154,6 +207,10 @@ pub struct MuseConfig {
     pub modalities: Modalities,
     /// What feeds the image and IMU tokens.
     pub inputs: StreamInputs,
+    /// What the covariance is predicted relative to (`free` for models
+    /// saved before the switch existed).
+    #[serde(default)]
+    pub covariance_base: CovarianceBase,
     /// Identity of the frozen encoders whose features the model was trained
     /// on ([`super::encoders::FeatureEncoders::identity`]).
     pub encoders: String,
@@ -179,6 +236,7 @@ impl MuseConfig {
             layout: spec.layout,
             modalities: spec.modalities,
             inputs: spec.inputs,
+            covariance_base: spec.covariance_base,
             encoders,
             image_dim: 256,
             imu_dim: 128,
@@ -190,7 +248,8 @@ impl MuseConfig {
 
     /// A network with random encoders and Mamba and zero-initialised final
     /// decoder layers and skip connection (paper III-F), so that it starts
-    /// at `mu = 0`, `Sigma = diag(target_scale^2)`.
+    /// at `mu = 0` and `Sigma = F F^T` ([`Normalisation::covariance_factor`]:
+    /// `diag(target_scale^2)`, or the VIO's covariance).
     pub fn init(&self, device: &Device) -> Muse {
         let width = self.mamba.width;
         let zero_mean = self.mode == MuseMode::ZeroMean;

@@ -56,7 +56,14 @@ impl MuseEstimator {
     /// # Panics
     /// When `windows` is empty or the windows differ in length.
     pub fn predict_batch(&self, windows: &[&Window]) -> Vec<Vec<Gaussian6>> {
-        let input = batch(windows, &self.config.normalisation, &self.device).input;
+        let config = &self.config;
+        let input = batch(
+            windows,
+            &config.normalisation,
+            config.covariance_base,
+            &self.device,
+        )
+        .input;
         let output = self.model.forward(&input);
         let frames = windows[0].len();
         let means = output
@@ -69,14 +76,22 @@ impl MuseEstimator {
             .into_data()
             .try_to_vec::<f32>()
             .unwrap_or_default();
-        let normalisation = &self.config.normalisation;
-        (0..windows.len())
-            .map(|w| {
-                (w * frames..(w + 1) * frames)
-                    .map(|at| {
+        let normalisation = &config.normalisation;
+        windows
+            .iter()
+            .enumerate()
+            .map(|(w, window)| {
+                window
+                    .vio_covariance_absolute
+                    .iter()
+                    .enumerate()
+                    .map(|(i, vio_covariance)| {
+                        let at = w * frames + i;
                         normalisation.physical_gaussian(
                             &means[at * 6..(at + 1) * 6],
                             &ldl[at * LDL_DIM..(at + 1) * LDL_DIM],
+                            &normalisation
+                                .covariance_factor(config.covariance_base, vio_covariance),
                         )
                     })
                     .collect()
@@ -158,6 +173,55 @@ pub fn correct_flight(estimator: &MuseEstimator, flight: &FlightRecord) -> Vec<C
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::muse::inputs::fit_normalisation;
+    use crate::muse::model::{
+        BASE_VARIANCE_FLOOR, CovarianceBase, Modalities, ModelSpec, MuseMode, TokenLayout,
+    };
+    use crate::muse::synthetic::mis_scaled_flight;
+    use crate::muse::window::{StreamInputs, with_eigenvalues_floored};
+    use nalgebra::Vector6;
+
+    #[test]
+    fn an_untrained_model_starts_at_its_covariance_base() {
+        let mut flight = mis_scaled_flight("base", 30, 0.05, 0.002, 4);
+        // Correlated VIO covariances, one of them singular.
+        for (i, frame) in flight.frames.iter_mut().enumerate() {
+            let spread = Matrix6::from_fn(|r, c| ((r * 7 + c * 3 + i) % 5) as f64 * 1e-3);
+            frame.vio_covariance = spread * spread.transpose();
+        }
+        flight.frames[3].vio_covariance = Matrix6::zeros();
+        let inputs = StreamInputs::PRETRAINED;
+        let window = cut_window(&flight, 0, 20, inputs);
+        for base in [CovarianceBase::Free, CovarianceBase::Filter] {
+            let spec = ModelSpec {
+                mode: MuseMode::NonZeroMean,
+                layout: TokenLayout::Concatenated,
+                modalities: Modalities::ALL,
+                inputs,
+                covariance_base: base,
+            };
+            let normalisation = fit_normalisation(std::slice::from_ref(&window), inputs);
+            let scale = Vector6::from(normalisation.target_scale);
+            let config = MuseConfig::paper(spec, normalisation, "test".into());
+            let estimator = MuseEstimator::new(config.init(&Device::flex()), config);
+            for (prediction, vio) in estimator
+                .predict(&window)
+                .iter()
+                .zip(&window.vio_covariance_absolute)
+            {
+                let expected = match base {
+                    CovarianceBase::Free => Matrix6::from_diagonal(&scale.component_mul(&scale)),
+                    CovarianceBase::Filter => with_eigenvalues_floored(vio, BASE_VARIANCE_FLOOR),
+                };
+                let difference = (prediction.covariance - expected).norm() / expected.norm();
+                assert!(
+                    difference < 1e-9,
+                    "{base:?}: relative difference {difference:e}"
+                );
+                assert_eq!(prediction.mean, Vector6::zeros());
+            }
+        }
+    }
 
     #[test]
     fn tiling_covers_every_frame_once_with_shared_anchors() {

@@ -16,7 +16,9 @@
 use super::flight::FrameRecord;
 use super::inputs::standardised;
 use super::mamba::{CONV_KERNEL, MambaBlock};
-use super::model::{Decoder, Encoder, Muse, MuseConfig, Normalisation, TokenLayout};
+use super::model::{
+    CovarianceBase, Decoder, Encoder, Muse, MuseConfig, Normalisation, TokenLayout,
+};
 use super::scan::kernel::exp_nonpositive;
 use super::window::{SKIP_FEATURE_DIM, StreamInputs, odometry_features, relative_covariance};
 use crate::metrics::uncertainty::Gaussian6;
@@ -287,6 +289,7 @@ pub struct MuseStream {
     covariance: Mlp,
     normalisation: Normalisation,
     inputs: StreamInputs,
+    covariance_base: CovarianceBase,
     states: Vec<BlockState>,
     anchor: Option<FrameRecord>,
 }
@@ -321,6 +324,7 @@ impl MuseStream {
             covariance: Mlp::of(&model.covariance_head),
             normalisation: config.normalisation.clone(),
             inputs: config.inputs,
+            covariance_base: config.covariance_base,
             anchor: None,
         })
     }
@@ -381,7 +385,11 @@ impl MuseStream {
             }
             None => vec![0.0; 6],
         };
-        n.physical_gaussian(&mean, &self.covariance.apply(&features))
+        n.physical_gaussian(
+            &mean,
+            &self.covariance.apply(&features),
+            &n.covariance_factor(self.covariance_base, &frame.vio_covariance),
+        )
     }
 }
 
@@ -405,6 +413,7 @@ mod tests {
             layout,
             modalities: Modalities::ALL,
             inputs: INPUTS,
+            covariance_base: CovarianceBase::Free,
         };
         let normalisation = fit_normalisation(std::slice::from_ref(window), INPUTS);
         MuseConfig::paper(spec, normalisation, "test".into())
@@ -444,23 +453,26 @@ mod tests {
                 skip.output = random(6, 6);
             }
         }
-        let mut stream = MuseStream::new(&model, &config).expect("interleaved");
-        let estimator = MuseEstimator::new(model, config);
-        let batch = estimator.predict(&window);
-        let mut worst = 0.0f64;
-        for (i, expected) in batch.iter().enumerate() {
-            let streamed = stream.push(&flight.frames[5 + i]);
-            let mean_error =
-                (streamed.mean - expected.mean).norm() / expected.mean.norm().max(1e-9);
-            let covariance_error =
-                (streamed.covariance - expected.covariance).norm() / expected.covariance.norm();
-            worst = worst.max(mean_error).max(covariance_error);
+        for base in [CovarianceBase::Free, CovarianceBase::Filter] {
+            config.covariance_base = base;
+            let mut stream = MuseStream::new(&model, &config).expect("interleaved");
+            let estimator = MuseEstimator::new(model.clone(), config.clone());
+            let batch = estimator.predict(&window);
+            let mut worst = 0.0f64;
+            for (i, expected) in batch.iter().enumerate() {
+                let streamed = stream.push(&flight.frames[5 + i]);
+                let mean_error =
+                    (streamed.mean - expected.mean).norm() / expected.mean.norm().max(1e-9);
+                let covariance_error =
+                    (streamed.covariance - expected.covariance).norm() / expected.covariance.norm();
+                worst = worst.max(mean_error).max(covariance_error);
+            }
+            assert!(batch.len() == 40 && batch[10].mean.norm() > 0.0);
+            assert!(
+                worst < 1e-3,
+                "{base:?}: worst relative difference stream vs window {worst:e}"
+            );
         }
-        assert!(batch.len() == 40 && batch[10].mean.norm() > 0.0);
-        assert!(
-            worst < 1e-3,
-            "worst relative difference stream vs window {worst:e}"
-        );
     }
 
     #[test]

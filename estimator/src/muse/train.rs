@@ -285,13 +285,19 @@ impl Trainer {
             output.ldl,
             batch.target.clone(),
             &self.precision,
+            batch.base.as_ref(),
         )
     }
 
     /// One optimisation step on `windows`; returns the batch's loss terms
     /// (L_geo, L_s, L_nll) and total, or the name of a non-finite term.
     pub fn step(&mut self, windows: &[&Window]) -> Result<[f32; 4], (&'static str, f32)> {
-        let batch = batch(windows, &self.config.normalisation, &self.device);
+        let batch = batch(
+            windows,
+            &self.config.normalisation,
+            self.config.covariance_base,
+            &self.device,
+        );
         let with_mean = self.config.mode == MuseMode::NonZeroMean;
         let terms = self.losses(&self.model, &batch);
         let total = terms.total(with_mean);
@@ -334,9 +340,20 @@ impl Trainer {
         let mut count = 0usize;
         for chunk in windows.chunks(self.options.batch_size.max(1)) {
             let refs: Vec<&Window> = chunk.iter().collect();
-            let batch = batch(&refs, &self.config.normalisation, &device);
+            let batch = batch(
+                &refs,
+                &self.config.normalisation,
+                self.config.covariance_base,
+                &device,
+            );
             let output = model.forward(&batch.input);
-            let terms = losses(output.mean, output.ldl, batch.target, &precision);
+            let terms = losses(
+                output.mean,
+                output.ldl,
+                batch.target,
+                &precision,
+                batch.base.as_ref(),
+            );
             let total = terms.total(with_mean);
             let values = [
                 scalar(&terms.geodesic),
@@ -611,7 +628,7 @@ pub fn train(
 mod tests {
     use super::*;
     use crate::muse::mamba::MambaConfig;
-    use crate::muse::model::{Modalities, TokenLayout};
+    use crate::muse::model::{CovarianceBase, Modalities, TokenLayout};
     use crate::muse::synthetic::mis_scaled_flight;
 
     const INPUTS: StreamInputs = StreamInputs::PRETRAINED;
@@ -622,6 +639,7 @@ mod tests {
             layout: TokenLayout::Concatenated,
             modalities: Modalities::ALL,
             inputs: INPUTS,
+            covariance_base: CovarianceBase::Free,
         };
         let mut config = MuseConfig::paper(spec, fit_normalisation(windows, INPUTS), "test".into());
         config.image_dim = 32;
@@ -689,6 +707,7 @@ mod tests {
             layout: TokenLayout::Concatenated,
             modalities: Modalities::ALL,
             inputs: INPUTS,
+            covariance_base: CovarianceBase::Free,
         };
         let options = TrainOptions {
             epochs: 1,
@@ -749,6 +768,7 @@ mod tests {
             layout: TokenLayout::Interleaved,
             modalities: Modalities::ALL,
             inputs: INPUTS,
+            covariance_base: CovarianceBase::Free,
         };
         let error = train(
             &[mis_scaled_flight("only", 130, 0.0, 0.001, 1)],

@@ -217,14 +217,19 @@ pub(super) fn relative_covariance(
     covariance: &Matrix6<f64>,
     anchor: &Matrix6<f64>,
 ) -> Matrix6<f64> {
-    let difference = covariance - anchor;
-    let symmetric = (difference + difference.transpose()) * 0.5;
-    let mut eigen = symmetric.symmetric_eigen();
+    with_eigenvalues_floored(&(covariance - anchor), 1e-10)
+}
+
+/// `matrix` symmetrised, its eigenvalues raised to `floor`: the nearest
+/// positive definite matrix of a covariance that lost definiteness.
+pub(super) fn with_eigenvalues_floored(matrix: &Matrix6<f64>, floor: f64) -> Matrix6<f64> {
+    let mut eigen = ((matrix + matrix.transpose()) * 0.5).symmetric_eigen();
     eigen
         .eigenvalues
         .iter_mut()
-        .for_each(|value| *value = value.max(1e-10));
-    eigen.recompose()
+        .for_each(|value| *value = value.max(floor));
+    let recomposed = eigen.recompose();
+    (recomposed + recomposed.transpose()) * 0.5
 }
 
 /// The odometry token input of `frame` in a window anchored at `anchor`
