@@ -4,7 +4,8 @@
 //! `<= i` only, and Mamba is a recurrence: each block keeps its last three
 //! convolution inputs and its scan state `h`. [`MuseStream`] holds those
 //! states and runs the network token by token in plain `f32` loops over
-//! the trained weights (copied out of the burn module once), so an update
+//! the trained weights (copied out of the burn module once; the blocks are
+//! compiled for AVX2 and FMA when the CPU has them), so an update
 //! costs three tokens through the network instead of a whole window. It
 //! gives the same Gaussians as [`super::predict::MuseEstimator::predict`]
 //! on the window of the frames pushed so far.
@@ -19,7 +20,7 @@ use super::mamba::{CONV_KERNEL, MambaBlock};
 use super::model::{
     CovarianceBase, Decoder, Encoder, Muse, MuseConfig, Normalisation, TokenLayout,
 };
-use super::scan::kernel::exp_nonpositive;
+use super::scan::kernel::{exp_nonpositive, with_best_simd};
 use super::window::{SKIP_FEATURE_DIM, StreamInputs, odometry_features, relative_covariance};
 use crate::metrics::uncertainty::Gaussian6;
 use burn::module::Param;
@@ -67,6 +68,7 @@ impl Dense {
         }
     }
 
+    #[inline(always)]
     fn apply(&self, x: &[f32]) -> Vec<f32> {
         let mut y = self.bias.clone();
         for (row, &xi) in self.weight.chunks_exact(self.output).zip(x) {
@@ -165,6 +167,7 @@ impl Norm {
         }
     }
 
+    #[inline(always)]
     fn apply(&self, x: &[f32]) -> Vec<f32> {
         let mean_square = x.iter().map(|v| v * v).sum::<f32>() / x.len() as f32;
         let scale = 1.0 / (mean_square + self.epsilon).sqrt();
@@ -234,6 +237,7 @@ impl BlockWeights {
     }
 
     /// `x + mixer(RMSNorm(x))` for one token, advancing `state`.
+    #[inline(always)]
     fn step(&self, state: &mut BlockState, x: &mut [f32]) {
         let inner = self.inner;
         let projected = self.in_proj.apply(&self.norm.apply(x));
@@ -296,6 +300,11 @@ pub struct MuseStream {
 
 /// Runs one token through every block, advancing their states.
 fn run_token(blocks: &[BlockWeights], states: &mut [BlockState], token: Vec<f32>) -> Vec<f32> {
+    with_best_simd!(run_token_avx2, run_token_body, (blocks: &[BlockWeights], states: &mut [BlockState], token: Vec<f32>) -> Vec<f32>)
+}
+
+#[inline(always)]
+fn run_token_body(blocks: &[BlockWeights], states: &mut [BlockState], token: Vec<f32>) -> Vec<f32> {
     let mut x = token;
     for (block, state) in blocks.iter().zip(states.iter_mut()) {
         block.step(state, &mut x);

@@ -192,7 +192,9 @@ fn step_channel(h: &mut [f32], a: &[f32], b: &[f32], c: &[f32], delta: f32, u: f
 
 /// Runs `$body` compiled for AVX2 and FMA when the CPU has them (checked at
 /// run time, so one binary runs on any x86-64), else for the baseline
-/// target: the vectorised state loops are 8 wide instead of 4.
+/// target: the vectorised loops are 8 wide instead of 4. `$body` must be
+/// `#[inline(always)]`, with everything hot it calls, so that it is
+/// compiled inside the AVX2 function.
 macro_rules! with_best_simd {
     ($avx2:ident, $body:ident, ($($arg:ident: $ty:ty),*) -> $ret:ty) => {{
         #[cfg(target_arch = "x86_64")]
@@ -208,6 +210,7 @@ macro_rules! with_best_simd {
         $body($($arg),*)
     }};
 }
+pub(crate) use with_best_simd;
 
 /// Runs the scan of one batch element, writing `y` and, when `history` is
 /// given (`length x channels x state`), every state after its step.
