@@ -177,17 +177,15 @@ fn lane_sum(len: usize, mut values: impl FnMut(usize) -> f32) -> f32 {
     lanes.iter().sum::<f32>() + tail
 }
 
-/// One step of the recurrence for one channel: updates `h` in place and
-/// returns `sum_n C[n] h[n]`.
+/// One step of the recurrence for one channel: updates its `h` in place.
 #[inline(always)]
-fn step_channel(h: &mut [f32], a: &[f32], b: &[f32], c: &[f32], delta: f32, u: f32) -> f32 {
+fn advance_channel(h: &mut [f32], a: &[f32], b: &[f32], delta: f32, u: f32) {
     let state = h.len();
-    let (a, b, c) = (&a[..state], &b[..state], &c[..state]);
+    let (a, b) = (&a[..state], &b[..state]);
     for n in 0..state {
         let decay = exp_nonpositive(delta * a[n]);
         h[n] = decay * h[n] + delta * b[n] * u;
     }
-    lane_sum(state, |n| c[n] * h[n])
 }
 
 /// Runs `$body` compiled for AVX2 and FMA when the CPU has them (checked at
@@ -212,19 +210,17 @@ macro_rules! with_best_simd {
 }
 pub(crate) use with_best_simd;
 
-/// Runs the scan of one batch element, writing `y` and, when `history` is
-/// given (`length x channels x state`), every state after its step.
-fn scan_element(inputs: &ScanInputs, batch: usize, y: &mut [f32], history: Option<&mut [f32]>) {
-    with_best_simd!(scan_element_avx2, scan_element_body, (inputs: &ScanInputs, batch: usize, y: &mut [f32], history: Option<&mut [f32]>) -> ())
+/// Runs the scan of one batch element, writing its `y`.
+fn scan_element(inputs: &ScanInputs, batch: usize, y: &mut [f32]) {
+    with_best_simd!(scan_element_avx2, scan_element_body, (inputs: &ScanInputs, batch: usize, y: &mut [f32]) -> ())
 }
 
+/// The forward keeps the state channel-major, `[state][channels]`, so that
+/// the inner loops run over the channels (contiguous in `u`, `delta` and
+/// `y`, 256 of them in the paper's model) and vectorise fully; one
+/// channel's 16 states are too short a loop for that.
 #[inline(always)]
-fn scan_element_body(
-    inputs: &ScanInputs,
-    batch: usize,
-    y: &mut [f32],
-    mut history: Option<&mut [f32]>,
-) {
+fn scan_element_body(inputs: &ScanInputs, batch: usize, y: &mut [f32]) {
     let ScanShape {
         length,
         channels,
@@ -232,19 +228,63 @@ fn scan_element_body(
         ..
     } = inputs.shape;
     let (u, delta, b, c) = inputs.element(batch);
-    let mut h = vec![0.0f32; channels * state];
+    let a_by_state: Vec<f32> = (0..state * channels)
+        .map(|k| inputs.a[(k % channels) * state + k / channels])
+        .collect();
+    let mut h = vec![0.0f32; state * channels];
+    let mut delta_u = vec![0.0f32; channels];
     for t in 0..length {
-        let b_t = &b[t * state..(t + 1) * state];
-        let c_t = &c[t * state..(t + 1) * state];
-        for channel in 0..channels {
-            let at = t * channels + channel;
-            let h_channel = &mut h[channel * state..(channel + 1) * state];
-            let a_channel = &inputs.a[channel * state..(channel + 1) * state];
-            y[at] = step_channel(h_channel, a_channel, b_t, c_t, delta[at], u[at])
-                + inputs.d[channel] * u[at];
+        let row = t * channels..(t + 1) * channels;
+        let (u_t, delta_t, y_t) = (&u[row.clone()], &delta[row.clone()], &mut y[row]);
+        for ((du, dt), x) in delta_u.iter_mut().zip(delta_t).zip(u_t) {
+            *du = dt * x;
         }
-        if let Some(history) = history.as_deref_mut() {
-            history[t * channels * state..(t + 1) * channels * state].copy_from_slice(&h);
+        for ((out, d), x) in y_t.iter_mut().zip(inputs.d).zip(u_t) {
+            *out = d * x;
+        }
+        for n in 0..state {
+            let (b_n, c_n) = (b[t * state + n], c[t * state + n]);
+            let h_n = &mut h[n * channels..(n + 1) * channels];
+            let a_n = &a_by_state[n * channels..(n + 1) * channels];
+            for ((((h, a), dt), du), out) in h_n
+                .iter_mut()
+                .zip(a_n)
+                .zip(delta_t)
+                .zip(&delta_u)
+                .zip(y_t.iter_mut())
+            {
+                *h = exp_nonpositive(dt * a) * *h + du * b_n;
+                *out += c_n * *h;
+            }
+        }
+    }
+}
+
+/// Every state of one batch element after its step, `history` `[length]
+/// [channels][state]`: what the backward recomputes, in the per-channel
+/// layout its loops read.
+#[inline(always)]
+fn element_states(inputs: &ScanInputs, batch: usize, history: &mut [f32]) {
+    let ScanShape {
+        length,
+        channels,
+        state,
+        ..
+    } = inputs.shape;
+    let (u, delta, b, _) = inputs.element(batch);
+    let step = channels * state;
+    for t in 0..length {
+        let (done, rest) = history.split_at_mut(t * step);
+        let current = &mut rest[..step];
+        match t {
+            0 => current.fill(0.0),
+            _ => current.copy_from_slice(&done[(t - 1) * step..]),
+        }
+        let b_t = &b[t * state..(t + 1) * state];
+        for (channel, h_channel) in current.chunks_exact_mut(state).enumerate() {
+            let at = t * channels + channel;
+            let a_channel = &inputs.a[channel * state..(channel + 1) * state];
+            advance_channel(h_channel, a_channel, b_t, delta[at], u[at]);
         }
     }
 }
@@ -264,7 +304,7 @@ pub fn selective_scan(inputs: &ScanInputs) -> Vec<f32> {
     }
     y.par_chunks_mut(length * channels)
         .enumerate()
-        .for_each(|(batch, y_batch)| scan_element(inputs, batch, y_batch, None));
+        .for_each(|(batch, y_batch)| scan_element(inputs, batch, y_batch));
     y
 }
 
@@ -303,8 +343,7 @@ fn backward_element_body(
     } = inputs.shape;
     let (u, delta, b, c) = inputs.element(batch);
     let mut history = vec![0.0f32; length * channels * state];
-    let mut y_scratch = vec![0.0f32; length * channels];
-    scan_element_body(inputs, batch, &mut y_scratch, Some(&mut history));
+    element_states(inputs, batch, &mut history);
 
     let mut grad_a = vec![0.0f32; channels * state];
     let mut grad_d = vec![0.0f32; channels];
