@@ -29,7 +29,9 @@ use muse_estimator::muse::flight::{
 };
 use muse_estimator::muse::model::{CovarianceBase, Modalities, ModelSpec, MuseMode, TokenLayout};
 use muse_estimator::muse::predict::{CorrectedPose, MuseEstimator, correct_flight};
-use muse_estimator::muse::train::{ModelDir, TrainOptions, TrainProgress, read_json, train};
+use muse_estimator::muse::train::{
+    ModelDir, TrainOptions, TrainProgress, TrainingState, read_json, train,
+};
 use muse_estimator::muse::window::{ImageInput, ImuInput, StreamInputs, WINDOW_FRAMES};
 use muse_estimator::vio::odometry::VioParams;
 
@@ -207,9 +209,10 @@ pub struct TrainArgs {
     /// covariance is then needed at run time too).
     #[arg(long, default_value = "free", value_parser = ["free", "filter"])]
     covariance_base: String,
-    /// Passes over the training windows.
-    #[arg(long, default_value_t = TrainOptions::default().epochs)]
-    epochs: usize,
+    /// Passes over the training windows [default: 2]; with --resume, the
+    /// total to continue to [default: the resumed training's own].
+    #[arg(long)]
+    epochs: Option<usize>,
     /// Seeds the weights and the batch order.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -260,8 +263,16 @@ pub fn run_train_command(args: &TrainArgs) -> Result<()> {
             CovarianceBase::Free
         },
     };
+    let state_path = ModelDir::new(&args.out).state();
+    let epochs = match args.epochs {
+        Some(epochs) => epochs,
+        None if args.resume && state_path.exists() => {
+            read_json::<TrainingState>(&state_path)?.options.epochs
+        }
+        None => TrainOptions::default().epochs,
+    };
     let options = TrainOptions {
-        epochs: args.epochs,
+        epochs,
         seed: args.seed,
         learning_rate_mean: args.lr_mean,
         learning_rate_rest: args.lr_rest,

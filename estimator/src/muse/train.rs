@@ -489,7 +489,8 @@ pub fn load_model(
 
 /// Trains a model on `flights` (whose encoder features came from the
 /// encoders named `encoders`) into `dir`, or continues the training found
-/// there when `resume` is set (with the spec stored there); returns the
+/// there when `resume` is set (with the spec and options stored there, up
+/// to `options.epochs` epochs in all, which may extend it); returns the
 /// final state.
 pub fn train(
     flights: &[FlightRecord],
@@ -538,7 +539,8 @@ pub fn train(
     }
     fs::create_dir_all(dir.path()).map_err(|e| file_error(dir.path(), e))?;
     let device = Device::flex().autodiff();
-    let (mut trainer, mut state) = if let Some(state) = stored {
+    let (mut trainer, mut state) = if let Some(mut state) = stored {
+        state.options.epochs = options.epochs;
         let (model, config) = load_model(dir, &dir.last_weights(), &device)?;
         let mut trainer = Trainer::with_model(model, config, state.options.clone(), &device);
         trainer.optimizer_mean = load_optimizer(trainer.optimizer_mean, &dir.optimizer("mean"))?;
@@ -735,14 +737,14 @@ mod tests {
         ] {
             assert!(path.exists(), "{} missing", path.display());
         }
-        let mut state: TrainingState = read_json(&model_dir.state()).expect("training.json");
-        state.options.epochs = 2;
-        write_json(&model_dir.state(), &state).expect("training.json");
         let resumed = train(
             &flights,
             spec,
             "test",
-            options,
+            TrainOptions {
+                epochs: 2,
+                ..options
+            },
             &model_dir,
             true,
             &mut |_| {},

@@ -1,0 +1,119 @@
+//! `muse train` and `muse eval` as a user runs them on a small generated
+//! dataset: two short flights train a model on the filter's covariance for
+//! one epoch into a model folder whose config records the switches,
+//! `--resume` carries it on for a second epoch, `muse eval` scores it on
+//! the dataset, and a bad switch value is refused before anything is
+//! written.
+
+mod common;
+
+use std::path::Path;
+
+use common::{muse, text};
+
+fn json(path: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+#[test]
+fn train_writes_a_resumable_model_that_eval_scores() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut runs = Vec::new();
+    for (name, seed) in [("circle_a", "1"), ("circle_b", "2")] {
+        let run = dir.path().join(name);
+        let output = muse(&[
+            "generate",
+            "--scenario",
+            "circle",
+            "--duration",
+            "7",
+            "--seed",
+            seed,
+            "--out",
+            run.to_str().unwrap(),
+        ]);
+        assert!(output.status.success(), "{}", text(&output));
+        runs.push(run);
+    }
+    let dataset = dir.path().join("ds");
+    let output = muse(&[
+        "dataset",
+        "--runs",
+        runs[0].to_str().unwrap(),
+        runs[1].to_str().unwrap(),
+        "--out",
+        dataset.to_str().unwrap(),
+    ]);
+    assert!(output.status.success(), "{}", text(&output));
+
+    let model = dir.path().join("model");
+    let train = |epochs: &str, extra: &[&str]| {
+        let mut args = vec![
+            "train",
+            "--data",
+            dataset.to_str().unwrap(),
+            "--out",
+            model.to_str().unwrap(),
+            "--epochs",
+            epochs,
+            "--covariance-base",
+            "filter",
+            "--seed",
+            "0",
+        ];
+        args.extend_from_slice(extra);
+        muse(&args)
+    };
+    let output = train("1", &[]);
+    let report = text(&output);
+    assert!(output.status.success(), "{report}");
+    assert!(report.contains("validation: circle_b"), "{report}");
+    let config = json(&model.join("config.json"));
+    assert_eq!(config["covariance_base"], "filter");
+    assert_eq!(config["mode"], "non-zero-mean");
+    for file in ["model.safetensors", "last.safetensors", "empirical.json"] {
+        assert!(model.join(file).exists(), "{file} missing");
+    }
+    let history = |model: &Path| {
+        json(&model.join("training.json"))["history"]
+            .as_array()
+            .map_or(0, Vec::len)
+    };
+    assert_eq!(history(&model), 1);
+
+    let output = train("2", &["--resume"]);
+    assert!(output.status.success(), "{}", text(&output));
+    assert_eq!(history(&model), 2, "--resume adds the second epoch");
+
+    let output = muse(&[
+        "eval",
+        "--model",
+        model.to_str().unwrap(),
+        "--dataset",
+        dataset.to_str().unwrap(),
+    ]);
+    let report = text(&output);
+    assert!(output.status.success(), "{report}");
+    assert!(report.contains("| MUSE |"), "{report}");
+    assert!(report.contains("| empirical covariance |"), "{report}");
+
+    let refused = dir.path().join("refused");
+    let output = muse(&[
+        "train",
+        "--data",
+        dataset.to_str().unwrap(),
+        "--out",
+        refused.to_str().unwrap(),
+        "--covariance-base",
+        "sideways",
+    ]);
+    let report = text(&output);
+    assert!(!output.status.success(), "{report}");
+    assert!(report.contains("sideways"), "{report}");
+    assert!(
+        report.contains("free") && report.contains("filter"),
+        "{report}"
+    );
+    assert!(!refused.exists());
+}
