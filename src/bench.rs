@@ -215,7 +215,7 @@ pub fn bench_inference(repeats: usize) -> Result<()> {
         let input = batch(
             &[&windows[0]],
             &config.normalisation,
-            config.covariance_base,
+            config.spec.covariance_base,
             &device,
         )
         .input;
@@ -236,10 +236,8 @@ pub fn bench_inference(repeats: usize) -> Result<()> {
         1e3 * median(wall_s)
     );
     let flight = mis_scaled_flight("bench", WINDOW_FRAMES, 0.05, 0.002, 2);
-    let interleaved = MuseConfig {
-        layout: TokenLayout::Interleaved,
-        ..config
-    };
+    let mut interleaved = config;
+    interleaved.spec.layout = TokenLayout::Interleaved;
     let model = interleaved.init(&device);
     let mut stream = MuseStream::new(&model, &interleaved)?;
     let mut update_s = Vec::new();

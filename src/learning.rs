@@ -404,9 +404,11 @@ pub fn run_eval_command(args: &EvalArgs) -> Result<()> {
     } else {
         None
     };
-    if let (Some(vio), None, CovarianceBase::Filter) =
-        (&args.vio, &args.cov, estimator.config().covariance_base)
-    {
+    if let (Some(vio), None, CovarianceBase::Filter) = (
+        &args.vio,
+        &args.cov,
+        estimator.config().spec.covariance_base,
+    ) {
         bail!(
             "{}: the model predicts its covariance relative to the VIO's (covariance base filter), but no --cov was given for {}",
             args.model.display(),
@@ -423,7 +425,7 @@ pub fn run_eval_command(args: &EvalArgs) -> Result<()> {
         );
     }
     let refs: Vec<&FlightRecord> = flights.iter().collect();
-    let chunks = evaluation_chunks(&refs, estimator.config().inputs);
+    let chunks = evaluation_chunks(&refs, estimator.config().spec.inputs);
     if chunks.is_empty() {
         bail!("no flight has the {WINDOW_FRAMES} frames of one chunk");
     }

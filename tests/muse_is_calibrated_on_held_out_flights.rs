@@ -69,7 +69,7 @@ fn muse_is_better_calibrated_than_the_baselines_and_does_no_harm() {
         ("clean", clean),
         ("faulted", faulted),
     ] {
-        let chunks = evaluation_chunks(&flights, estimator.config().inputs);
+        let chunks = evaluation_chunks(&flights, estimator.config().spec.inputs);
         assert!(chunks.len() >= 10, "{subset}: {} chunks", chunks.len());
         let scores =
             score_methods(&estimator, Some(&empirical), &chunks).unwrap_or_else(|e| panic!("{e}"));
@@ -83,7 +83,7 @@ fn muse_is_better_calibrated_than_the_baselines_and_does_no_harm() {
     let zero_mean =
         MuseEstimator::load(Path::new(ZERO_MEAN_MODEL)).unwrap_or_else(|e| panic!("{e}"));
     let all_flights: Vec<&FlightRecord> = flights.iter().collect();
-    let chunks = evaluation_chunks(&all_flights, zero_mean.config().inputs);
+    let chunks = evaluation_chunks(&all_flights, zero_mean.config().spec.inputs);
     let zero_mean_scores =
         score_methods(&zero_mean, Some(&empirical), &chunks).unwrap_or_else(|e| panic!("{e}"));
     println!(

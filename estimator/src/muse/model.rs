@@ -199,18 +199,9 @@ pub struct ModelSpec {
 /// The network's sizes and switches, saved beside its weights.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MuseConfig {
-    /// Mean and covariance, or covariance only.
-    pub mode: MuseMode,
-    /// Token order.
-    pub layout: TokenLayout,
-    /// Streams seen.
-    pub modalities: Modalities,
-    /// What feeds the image and IMU tokens.
-    pub inputs: StreamInputs,
-    /// What the covariance is predicted relative to (`free` for models
-    /// saved before the switch existed).
-    #[serde(default)]
-    pub covariance_base: CovarianceBase,
+    /// The switches, stored at the top level of `config.json`.
+    #[serde(flatten)]
+    pub spec: ModelSpec,
     /// Identity of the frozen encoders whose features the model was trained
     /// on ([`super::encoders::FeatureEncoders::identity`]).
     pub encoders: String,
@@ -232,11 +223,7 @@ impl MuseConfig {
     /// the frozen encoders behind the dataset's features.
     pub fn paper(spec: ModelSpec, normalisation: Normalisation, encoders: String) -> Self {
         Self {
-            mode: spec.mode,
-            layout: spec.layout,
-            modalities: spec.modalities,
-            inputs: spec.inputs,
-            covariance_base: spec.covariance_base,
+            spec,
             encoders,
             image_dim: 256,
             imu_dim: 128,
@@ -252,24 +239,28 @@ impl MuseConfig {
     /// `diag(target_scale^2)`, or the VIO's covariance).
     pub fn init(&self, device: &Device) -> Muse {
         let width = self.mamba.width;
-        let zero_mean = self.mode == MuseMode::ZeroMean;
+        let zero_mean = self.spec.mode == MuseMode::ZeroMean;
         Muse {
             image: self
+                .spec
                 .modalities
                 .camera
-                .then(|| Encoder::new(self.inputs.image_dim(), self.image_dim, width, device)),
+                .then(|| Encoder::new(self.spec.inputs.image_dim(), self.image_dim, width, device)),
             imu: self
+                .spec
                 .modalities
                 .imu
-                .then(|| Encoder::new(self.inputs.imu_dim(), self.imu_dim, width, device)),
+                .then(|| Encoder::new(self.spec.inputs.imu_dim(), self.imu_dim, width, device)),
             odometry: self
+                .spec
                 .modalities
                 .odometry
                 .then(|| Encoder::new(ODOMETRY_FEATURE_DIM, self.odometry_dim, width, device)),
             mamba: self.mamba.init(device),
-            mean_head: (!zero_mean).then(|| MeanHead::new(width, self.modalities.odometry, device)),
+            mean_head: (!zero_mean)
+                .then(|| MeanHead::new(width, self.spec.modalities.odometry, device)),
             covariance_head: Decoder::new(width, width, LDL_DIM, device),
-            layout: self.layout,
+            layout: self.spec.layout,
         }
     }
 }

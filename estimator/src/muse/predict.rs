@@ -60,7 +60,7 @@ impl MuseEstimator {
         let input = batch(
             windows,
             &config.normalisation,
-            config.covariance_base,
+            config.spec.covariance_base,
             &self.device,
         )
         .input;
@@ -91,7 +91,7 @@ impl MuseEstimator {
                             &means[at * 6..(at + 1) * 6],
                             &ldl[at * LDL_DIM..(at + 1) * LDL_DIM],
                             &normalisation
-                                .covariance_factor(config.covariance_base, vio_covariance),
+                                .covariance_factor(config.spec.covariance_base, vio_covariance),
                         )
                     })
                     .collect()
@@ -143,7 +143,7 @@ pub fn tiling_starts(frames: usize) -> Vec<usize> {
 pub fn correct_flight(estimator: &MuseEstimator, flight: &FlightRecord) -> Vec<CorrectedPose> {
     let mut corrected: Vec<CorrectedPose> = Vec::with_capacity(flight.frames.len());
     for start in tiling_starts(flight.frames.len()) {
-        let window = cut_window(flight, start, WINDOW_FRAMES, estimator.config.inputs);
+        let window = cut_window(flight, start, WINDOW_FRAMES, estimator.config.spec.inputs);
         let predictions = estimator.predict(&window);
         if corrected.is_empty() {
             let first = &flight.frames[0];

@@ -332,8 +332,8 @@ impl MuseStream {
                 .map(|head| (Mlp::of(&head.decoder), head.skip.as_ref().map(Mlp::of))),
             covariance: Mlp::of(&model.covariance_head),
             normalisation: config.normalisation.clone(),
-            inputs: config.inputs,
-            covariance_base: config.covariance_base,
+            inputs: config.spec.inputs,
+            covariance_base: config.spec.covariance_base,
             anchor: None,
         })
     }
@@ -463,7 +463,7 @@ mod tests {
             }
         }
         for base in [CovarianceBase::Free, CovarianceBase::Filter] {
-            config.covariance_base = base;
+            config.spec.covariance_base = base;
             let mut stream = MuseStream::new(&model, &config).expect("interleaved");
             let estimator = MuseEstimator::new(model.clone(), config.clone());
             let batch = estimator.predict(&window);

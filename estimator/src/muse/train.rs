@@ -295,10 +295,10 @@ impl Trainer {
         let batch = batch(
             windows,
             &self.config.normalisation,
-            self.config.covariance_base,
+            self.config.spec.covariance_base,
             &self.device,
         );
-        let with_mean = self.config.mode == MuseMode::NonZeroMean;
+        let with_mean = self.config.spec.mode == MuseMode::NonZeroMean;
         let terms = self.losses(&self.model, &batch);
         let total = terms.total(with_mean);
         let values = [
@@ -335,7 +335,7 @@ impl Trainer {
         let model = self.model.valid();
         let device = self.device.clone().inner();
         let precision = precision_tensor(&self.config.normalisation, &device);
-        let with_mean = self.config.mode == MuseMode::NonZeroMean;
+        let with_mean = self.config.spec.mode == MuseMode::NonZeroMean;
         let mut sums = [0.0f64; 4];
         let mut count = 0usize;
         for chunk in windows.chunks(self.options.batch_size.max(1)) {
@@ -343,7 +343,7 @@ impl Trainer {
             let batch = batch(
                 &refs,
                 &self.config.normalisation,
-                self.config.covariance_base,
+                self.config.spec.covariance_base,
                 &device,
             );
             let output = model.forward(&batch.input);
@@ -758,7 +758,7 @@ mod tests {
         assert!(resumed.history[1].validation_loss.is_finite());
         let (_, config) = load_model(&model_dir, &model_dir.best_weights(), &Device::flex())
             .expect("best weights load");
-        assert_eq!(config.mode, MuseMode::NonZeroMean);
+        assert_eq!(config.spec.mode, MuseMode::NonZeroMean);
     }
 
     #[test]
