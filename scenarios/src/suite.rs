@@ -29,6 +29,24 @@
 //! scenario's own; `faults = []` clears them. Each resolved scenario is
 //! named after its run.
 //!
+//! A suite may fly another suite's runs on a different rig:
+//!
+//! ```toml
+//! name = "muse_train_miscalibrated"
+//! runs_from = "muse_train.toml"    # its runs come first (that file may not use runs_from)
+//!
+//! [calibration_error]              # the rig's: every run gets it
+//! rotation_deg = [0.5, -0.5, 1.0]
+//! translation_m = [0.003, -0.002, 0.004]
+//! ```
+//!
+//! `calibration_error` is appended to every run's faults as an
+//! `extrinsic_error` over the whole flight at intensity 1: the calibration
+//! the VIO reads is off by it, the rendering is not, as with a real rig
+//! whose calibration is a little wrong on every flight. Appended last, it
+//! leaves the random draws of the run's other faults as they were. A run
+//! that has an `extrinsic_error` of its own is an error.
+//!
 //! [`Suite::load`] resolves and checks every run: unknown keys, duplicate or
 //! unusable run names, unknown scenarios, bad durations and faults that the
 //! flight would refuse are all errors naming the suite file, the line and the
@@ -41,7 +59,7 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 use toml::Spanned;
 
-use muse_sim::faults::FaultSchedule;
+use muse_sim::faults::{ExtrinsicErrorParams, Fault, FaultEffect, FaultSchedule};
 
 use crate::scenario::{BUILTIN, Scenario, ScenarioError, builtin};
 
@@ -128,6 +146,9 @@ struct SuiteFile {
     name: String,
     #[serde(default)]
     description: String,
+    runs_from: Option<Spanned<String>>,
+    calibration_error: Option<Spanned<ExtrinsicErrorParams>>,
+    #[serde(default)]
     runs: Vec<RunFile>,
 }
 
@@ -165,10 +186,19 @@ impl Locator<'_> {
         key: &str,
         message: impl std::fmt::Display,
     ) -> SuiteError {
+        self.field_error(span, format!("runs[{index}].{key}"), message)
+    }
+
+    fn field_error(
+        &self,
+        span: Range<usize>,
+        field: String,
+        message: impl std::fmt::Display,
+    ) -> SuiteError {
         SuiteError::Run {
             origin: self.origin.to_string(),
             line: self.line(span.start),
-            field: format!("runs[{index}].{key}"),
+            field,
             message: message.to_string(),
         }
     }
@@ -194,30 +224,41 @@ impl Suite {
             message: e.to_string().trim_end().to_string(),
         })?;
         let at = Locator { text, origin };
-        let mut first_line: HashMap<String, usize> = HashMap::new();
-        let mut runs = Vec::with_capacity(file.runs.len());
+        let mut runs = match &file.runs_from {
+            Some(reference) => inherited_runs(reference, base_dir, &at)?,
+            None => Vec::new(),
+        };
+        let mut first_line: HashMap<String, String> = runs
+            .iter()
+            .map(|run| (run.name.clone(), "runs_from".to_string()))
+            .collect();
         for (index, run) in file.runs.into_iter().enumerate() {
             let name = run.name.get_ref();
             let name_span = run.name.span();
             if let Some(reason) = folder_name_problem(name) {
                 return Err(at.error(name_span, index, "name", format!("{name:?} {reason}")));
             }
-            if let Some(&line) = first_line.get(name) {
+            if let Some(place) = first_line.get(name) {
                 return Err(at.error(
                     name_span,
                     index,
                     "name",
-                    format!("duplicate run name {name:?} (first used at line {line})"),
+                    format!("duplicate run name {name:?} (first used at {place})"),
                 ));
             }
-            first_line.insert(name.clone(), at.line(name_span.start));
+            first_line.insert(name.clone(), format!("line {}", at.line(name_span.start)));
             runs.push(resolve(run, index, base_dir, &at)?);
         }
         if runs.is_empty() {
             return Err(SuiteError::Parse {
                 origin: origin.to_string(),
-                message: "runs: a suite needs at least one [[runs]] table".to_string(),
+                message: "runs: a suite needs at least one [[runs]] table or runs_from".to_string(),
             });
+        }
+        if let Some(error) = &file.calibration_error {
+            for run in &mut runs {
+                add_calibration_error(run, error, &at)?;
+            }
         }
         Ok(Self {
             name: file.name,
@@ -233,6 +274,66 @@ impl Suite {
             .map(|run| (run.name.clone(), run.scenario.clone()))
             .collect()
     }
+}
+
+/// The runs of the suite file `reference` (relative to `base_dir`), for
+/// `runs_from`; that file may not use `runs_from` itself.
+fn inherited_runs(
+    reference: &Spanned<String>,
+    base_dir: &Path,
+    at: &Locator,
+) -> Result<Vec<SuiteRun>, SuiteError> {
+    let path = base_dir.join(reference.get_ref());
+    let problem =
+        |message: String| at.field_error(reference.span(), "runs_from".to_string(), message);
+    let text = std::fs::read_to_string(&path)
+        .map_err(|e| problem(format!("cannot read suite {}: {e}", path.display())))?;
+    let from: toml::Table = toml::from_str(&text)
+        .map_err(|e| problem(format!("{}: {}", path.display(), e.to_string().trim_end())))?;
+    if from.contains_key("runs_from") {
+        return Err(problem(format!(
+            "{} uses runs_from itself; a suite inherits from one level only",
+            path.display()
+        )));
+    }
+    let base = path.parent().unwrap_or(Path::new(""));
+    let suite = Suite::from_toml(&text, &path.display().to_string(), base)
+        .map_err(|e| problem(e.to_string()))?;
+    Ok(suite.runs)
+}
+
+/// Appends the rig's `calibration_error` to `run` as an `extrinsic_error`
+/// over its whole flight at intensity 1, and checks the run's faults again.
+fn add_calibration_error(
+    run: &mut SuiteRun,
+    error: &Spanned<ExtrinsicErrorParams>,
+    at: &Locator,
+) -> Result<(), SuiteError> {
+    let problem =
+        |message: String| at.field_error(error.span(), "calibration_error".to_string(), message);
+    let scenario = &mut run.scenario;
+    if scenario
+        .faults
+        .faults
+        .iter()
+        .any(|f| matches!(f.effect, FaultEffect::ExtrinsicError(_)))
+    {
+        return Err(problem(format!(
+            "run {:?} has an extrinsic_error of its own; a rig has one calibration",
+            run.name
+        )));
+    }
+    scenario.faults.faults.push(Fault {
+        start_s: 0.0,
+        end_s: scenario.duration_s,
+        intensity: 1.0,
+        effect: FaultEffect::ExtrinsicError(error.get_ref().clone()),
+    });
+    let lights = scenario.lighting().lights.len();
+    scenario
+        .faults
+        .validate(scenario.duration_s, lights)
+        .map_err(|e| problem(format!("run {:?}: {e}", run.name)))
 }
 
 /// Why `name` cannot be a run's folder name, if it cannot.
@@ -426,6 +527,115 @@ mod tests {
     }
 
     #[test]
+    fn suite_flies_another_suites_runs_with_the_rigs_calibration_error() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(
+            dir.path().join("base.toml"),
+            format!(
+                "{HEADER}[[runs]]\nname = \"a\"\nscenario = \"hover\"\nduration_s = 8.0\n[[runs.faults]]\nkind = \"frame_drop\"\nstart_s = 1.0\nend_s = 2.0\n\n[[runs]]\nname = \"b\"\nscenario = \"circle\"\nduration_s = 5.0\nfaults = []\n"
+            ),
+        )
+        .unwrap();
+        let text = format!(
+            "{HEADER}runs_from = \"base.toml\"\n[calibration_error]\nrotation_deg = [0.5, -0.5, 1.0]\ntranslation_m = [0.003, 0.0, 0.0]\n\n[[runs]]\nname = \"c\"\nscenario = \"hover\"\nduration_s = 3.0\nfaults = []\n"
+        );
+        let suite = Suite::from_toml(&text, "rig.toml", dir.path()).unwrap();
+        let base = Suite::load(&dir.path().join("base.toml")).unwrap();
+        let names: Vec<_> = suite.runs.iter().map(|r| r.name.as_str()).collect();
+        assert_eq!(names, ["a", "b", "c"], "inherited runs first, in order");
+        for (run, duration) in suite.runs.iter().zip([8.0, 5.0, 3.0]) {
+            let faults = &run.scenario.faults.faults;
+            let last = faults.last().expect("the calibration error");
+            assert_eq!(
+                (last.kind(), last.start_s, last.end_s, last.intensity),
+                ("extrinsic_error", 0.0, duration, 1.0),
+                "{}",
+                run.name
+            );
+            let FaultEffect::ExtrinsicError(params) = &last.effect else {
+                unreachable!("checked the kind")
+            };
+            assert_eq!(params.rotation_deg, [0.5, -0.5, 1.0]);
+            assert_eq!(params.translation_m, [0.003, 0.0, 0.0]);
+        }
+        for (inherited, original) in suite.runs.iter().zip(&base.runs) {
+            let faults = &inherited.scenario.faults.faults;
+            assert_eq!(
+                faults[..faults.len() - 1],
+                original.scenario.faults.faults[..],
+                "the run's own faults come first, as they were"
+            );
+            assert_eq!(
+                Scenario {
+                    faults: original.scenario.faults.clone(),
+                    ..inherited.scenario.clone()
+                },
+                original.scenario
+            );
+        }
+    }
+
+    #[test]
+    fn suite_inheritance_errors_name_the_field() {
+        let dir = tempfile::tempdir().unwrap();
+        let run = "[[runs]]\nname = \"a\"\nscenario = \"hover\"\nduration_s = 5.0\n";
+        std::fs::write(dir.path().join("base.toml"), format!("{HEADER}{run}")).unwrap();
+        std::fs::write(
+            dir.path().join("nested.toml"),
+            format!("{HEADER}runs_from = \"base.toml\"\n"),
+        )
+        .unwrap();
+        std::fs::write(
+            dir.path().join("calibrated.toml"),
+            format!(
+                "{HEADER}{run}[[runs.faults]]\nkind = \"extrinsic_error\"\nstart_s = 0.0\nend_s = 5.0\nrotation_deg = [1.0, 0.0, 0.0]\n"
+            ),
+        )
+        .unwrap();
+        let calibration = "[calibration_error]\nrotation_deg = [0.0, 0.0, 1.0]\n";
+        let cases = [
+            (
+                "missing file",
+                format!("{HEADER}runs_from = \"nowhere.toml\"\n"),
+                ":3: runs_from",
+                "nowhere.toml",
+            ),
+            (
+                "nested",
+                format!("{HEADER}runs_from = \"nested.toml\"\n"),
+                ":3: runs_from",
+                "one level",
+            ),
+            (
+                "duplicate name",
+                format!("{HEADER}runs_from = \"base.toml\"\n{run}"),
+                ":5: runs[0].name",
+                "first used at runs_from",
+            ),
+            (
+                "second calibration",
+                format!("{HEADER}runs_from = \"calibrated.toml\"\n{calibration}"),
+                ":4: calibration_error",
+                "of its own",
+            ),
+            (
+                "unknown key",
+                format!("{HEADER}runs_from = \"base.toml\"\n[calibration_error]\nyaw_deg = 1.0\n"),
+                "line 5",
+                "yaw_deg",
+            ),
+        ];
+        for (case, text, place, detail) in cases {
+            let err = Suite::from_toml(&text, "rig.toml", dir.path())
+                .unwrap_err()
+                .to_string();
+            assert!(err.starts_with("rig.toml"), "{case}: {err}");
+            assert!(err.contains(place), "{case}: {err}");
+            assert!(err.contains(detail), "{case}: {err}");
+        }
+    }
+
+    #[test]
     fn suite_errors_name_the_file_line_and_field() {
         let run = "[[runs]]\nname = \"a\"\nscenario = \"hover\"\n";
         let cases = [
@@ -558,6 +768,31 @@ mod tests {
         }
         assert!((16..=20).contains(&shipped("muse_train").runs.len()));
         assert!((6..=8).contains(&shipped("muse_test").runs.len()));
+    }
+
+    #[test]
+    fn miscalibrated_suites_fly_the_shipped_suites_on_one_rig() {
+        let mut calibrations = Vec::new();
+        for name in ["muse_train", "muse_test"] {
+            let base = shipped(name);
+            let rig = shipped(&format!("{name}_miscalibrated"));
+            assert_eq!(rig.runs.len(), base.runs.len(), "{name}");
+            for (run, original) in rig.runs.iter().zip(&base.runs) {
+                let (last, own) = run
+                    .scenario
+                    .faults
+                    .faults
+                    .split_last()
+                    .expect("the calibration error");
+                assert_eq!(own, &original.scenario.faults.faults[..], "{}", run.name);
+                let FaultEffect::ExtrinsicError(params) = &last.effect else {
+                    panic!("{}: the last fault is a {}", run.name, last.kind())
+                };
+                calibrations.push(params.clone());
+            }
+        }
+        assert!(calibrations.windows(2).all(|pair| pair[0] == pair[1]));
+        assert!(calibrations[0].rotation_deg.iter().any(|&r| r != 0.0));
     }
 
     #[test]
