@@ -1,8 +1,15 @@
 //! Helpers shared by the scenario suites.
 #![allow(dead_code)] // each suite uses a subset of the helpers
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
+
+use muse_estimator::muse::encoders::FeatureEncoders;
+use muse_estimator::muse::evaluation::MethodScore;
+use muse_estimator::muse::flight::{FlightRecord, load_flight};
+use muse_estimator::vio::odometry::VioParams;
+use muse_scenarios::generate::generate;
+use muse_scenarios::suite::Suite;
 
 use muse_scenarios::scenario::Scenario;
 use muse_sim::flight::{Recording, fly};
@@ -130,4 +137,32 @@ pub fn laplacian_variance(image: &muse_estimator::data::GrayImage) -> f64 {
         .collect();
     let mean = values.iter().sum::<f64>() / values.len() as f64;
     values.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / values.len() as f64
+}
+
+/// Every run of the suite file `suite` (relative to the repository root),
+/// flown, rendered and run through the toy VIO and the shipped frozen
+/// encoders, in file order.
+pub fn suite_flights(suite: &str) -> Vec<FlightRecord> {
+    let suite = Suite::load(Path::new(suite)).unwrap_or_else(|e| panic!("{e}"));
+    let dir = tempfile::tempdir().expect("temporary folder");
+    let encoders = FeatureEncoders::shipped().unwrap_or_else(|e| panic!("{e}"));
+    suite
+        .scenarios()
+        .iter()
+        .map(|(name, scenario)| {
+            let run = dir.path().join(name);
+            generate(scenario, &run, false, &mut |_| {})
+                .unwrap_or_else(|e| panic!("generate {name}: {e}"));
+            load_flight(&run, &VioParams::default(), &encoders, &mut |_, _| {})
+                .unwrap_or_else(|e| panic!("VIO on {name}: {e}"))
+        })
+        .collect()
+}
+
+/// The row of `method` in a table of scores.
+pub fn score<'a>(method: &str, scores: &'a [MethodScore]) -> &'a MethodScore {
+    scores
+        .iter()
+        .find(|s| s.method == method)
+        .unwrap_or_else(|| panic!("no {method} row"))
 }

@@ -81,8 +81,8 @@ pub fn evaluation_chunks(flights: &[&FlightRecord], inputs: StreamInputs) -> Vec
 fn outcomes(window: &Window, predictions: impl Fn(usize) -> Gaussian6) -> Vec<FrameOutcome> {
     (1..window.len())
         .map(|i| FrameOutcome {
-            world_from_body_true: window.world_from_body_true[i],
-            world_from_body_estimate: window.world_from_body_vio[i],
+            world_from_body_true: window.anchor_from_body_true[i],
+            world_from_body_estimate: window.anchor_from_body_vio[i],
             prediction: predictions(i),
         })
         .collect()

@@ -16,7 +16,9 @@
 //!
 //! Error convention (paper eq. 1-3): `T_err = T_gt * T_hat^-1`,
 //! `xi = log(T_err) = [rho; phi]` (m, rad), a left perturbation in the
-//! VIO's world frame; the corrected pose is `T' = exp(mu) * T_hat`.
+//! window's frame (each trajectory relative to its own pose at the window
+//! start); the corrected pose is `T' = exp(mu) * T_hat` in that frame,
+//! `T_hat_s exp(mu) T_hat_s^-1 T_hat` in the VIO's world.
 
 pub mod dataset;
 pub mod encoders;

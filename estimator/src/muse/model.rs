@@ -196,9 +196,22 @@ pub struct ModelSpec {
     pub covariance_base: CovarianceBase,
 }
 
+/// The model format this build writes and reads: 2 since the errors are
+/// taken in the window's frame ([`super::window`]); format 1 (no `format`
+/// key) took them in the VIO's world, and its weights would be read in the
+/// wrong frame.
+pub const MODEL_FORMAT: u32 = 2;
+
+fn first_model_format() -> u32 {
+    1
+}
+
 /// The network's sizes and switches, saved beside its weights.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MuseConfig {
+    /// [`MODEL_FORMAT`] when written by this build.
+    #[serde(default = "first_model_format")]
+    pub format: u32,
     /// The switches, stored at the top level of `config.json`.
     #[serde(flatten)]
     pub spec: ModelSpec,
@@ -223,6 +236,7 @@ impl MuseConfig {
     /// the frozen encoders behind the dataset's features.
     pub fn paper(spec: ModelSpec, normalisation: Normalisation, encoders: String) -> Self {
         Self {
+            format: MODEL_FORMAT,
             spec,
             encoders,
             image_dim: 256,

@@ -51,7 +51,8 @@ impl MuseEstimator {
     }
 
     /// The predicted Gaussian over each frame's error `xi` (`[rho; phi]`,
-    /// m and rad, the window's re-anchored VIO world) for each window.
+    /// m and rad, in the window's frame: see [`super::window`]) for each
+    /// window.
     ///
     /// # Panics
     /// When `windows` is empty or the windows differ in length.
@@ -135,8 +136,9 @@ pub fn tiling_starts(frames: usize) -> Vec<usize> {
 
 /// The whole flight corrected by MUSE: windows tile the flight
 /// ([`tiling_starts`]); frame `i` of a window anchored at frame `s` becomes
-/// `C_s T_hat_s^-1 exp(mu_i) T_hat_i`, with `C_s` the corrected anchor, and
-/// its covariance `Sigma_s + Ad(C_s T_hat_s^-1) Sigma_i Ad^T` (the anchor's
+/// `C_s exp(mu_i) T_hat_s^-1 T_hat_i`, with `C_s` the corrected anchor (the
+/// window's prediction, made in its frame, put on the corrected anchor),
+/// and its covariance `Sigma_s + Ad(C_s) Sigma_i Ad(C_s)^T` (the anchor's
 /// left error carries over unchanged; the window's error is moved into the
 /// corrected world). The first frame is kept as the VIO has it, with zero
 /// covariance. Empty when the flight is shorter than one window.
@@ -154,14 +156,13 @@ pub fn correct_flight(estimator: &MuseEstimator, flight: &FlightRecord) -> Vec<C
             });
         }
         let anchor = corrected[start].clone();
-        let corrected_from_vio = anchor.world_from_body * window.world_from_body_vio[0].inverse();
-        let adjoint = se3::adjoint(&corrected_from_vio);
+        let adjoint = se3::adjoint(&anchor.world_from_body);
         for (i, prediction) in predictions.iter().enumerate().skip(corrected.len() - start) {
             corrected.push(CorrectedPose {
                 timestamp_ns: window.timestamps_ns[i],
-                world_from_body: corrected_from_vio
+                world_from_body: anchor.world_from_body
                     * se3::exp(&prediction.mean)
-                    * window.world_from_body_vio[i],
+                    * window.anchor_from_body_vio[i],
                 covariance: anchor.covariance
                     + adjoint * prediction.covariance * adjoint.transpose(),
             });

@@ -21,7 +21,7 @@ use super::model::{
     CovarianceBase, Decoder, Encoder, Muse, MuseConfig, Normalisation, TokenLayout,
 };
 use super::scan::kernel::{exp_nonpositive, with_best_simd};
-use super::window::{SKIP_FEATURE_DIM, StreamInputs, odometry_features, relative_covariance};
+use super::window::{AnchorFrame, SKIP_FEATURE_DIM, StreamInputs};
 use crate::metrics::uncertainty::Gaussian6;
 use burn::module::Param;
 use burn::nn::Linear;
@@ -295,7 +295,7 @@ pub struct MuseStream {
     inputs: StreamInputs,
     covariance_base: CovarianceBase,
     states: Vec<BlockState>,
-    anchor: Option<FrameRecord>,
+    anchor: Option<AnchorFrame>,
 }
 
 /// Runs one token through every block, advancing their states.
@@ -349,17 +349,15 @@ impl MuseStream {
     }
 
     /// Takes the next frame and returns the Gaussian over its error `xi`
-    /// (`[rho; phi]`, m and rad; the VIO's world re-anchored at the
-    /// stream's first frame).
+    /// (`[rho; phi]`, m and rad, in the frame of the stream's first frame,
+    /// as a window's).
     pub fn push(&mut self, frame: &FrameRecord) -> Gaussian6 {
-        let anchor = self.anchor.get_or_insert_with(|| frame.clone()).clone();
+        let vio = self
+            .anchor
+            .get_or_insert_with(|| AnchorFrame::of(frame))
+            .vio(frame);
         let n = &self.normalisation;
-        let covariance = relative_covariance(&frame.vio_covariance, &anchor.vio_covariance);
-        let odometry = standardised(
-            &odometry_features(frame, &anchor, &covariance),
-            &n.odometry_mean,
-            &n.odometry_std,
-        );
+        let odometry = standardised(&vio.odometry_features(), &n.odometry_mean, &n.odometry_std);
         let mut image_values = Vec::with_capacity(n.image_mean.len());
         self.inputs.push_image(frame, &mut image_values);
         let mut imu_values = Vec::with_capacity(n.imu_mean.len());
@@ -397,7 +395,7 @@ impl MuseStream {
         n.physical_gaussian(
             &mean,
             &self.covariance.apply(&features),
-            &n.covariance_factor(self.covariance_base, &frame.vio_covariance),
+            &n.covariance_factor(self.covariance_base, &vio.covariance),
         )
     }
 }

@@ -5,7 +5,8 @@
 //! The truth flies a circle of radius 1 m at 1 m height with a slow yaw;
 //! the VIO sees every displacement scaled by `1 + scale_error` (a
 //! mis-scaled odometry), so that within a window the error is
-//! `rho_i ~ -scale_error x (p_i - p_s)`: a function of the odometry input
+//! `rho_i ~ -scale_error x R_s^T (p_i - p_s)` (in the window's frame): a
+//! function of the odometry input
 //! that MUSE can learn, plus white noise of `noise_m` (m) on the position
 //! and of `0.1 noise_m` (rad) on the attitude.
 
@@ -70,11 +71,13 @@ mod tests {
         let flight = mis_scaled_flight("a", 120, 0.05, 0.0, 1);
         let window = cut_window(&flight, 10, 100, StreamInputs::PRETRAINED);
         let frame = 60;
-        let displacement = flight.frames[10 + frame]
-            .world_from_body_true
-            .translation
-            .vector
-            - flight.frames[10].world_from_body_true.translation.vector;
+        let start = flight.frames[10].world_from_body_true;
+        let displacement = start.rotation.inverse()
+            * (flight.frames[10 + frame]
+                .world_from_body_true
+                .translation
+                .vector
+                - start.translation.vector);
         let rho = window.errors[frame].fixed_rows::<3>(0).into_owned();
         assert!(
             (rho + displacement * 0.05).norm() < 1e-9,

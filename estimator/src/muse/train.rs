@@ -29,7 +29,7 @@ use super::evaluation::EmpiricalCovariances;
 use super::flight::FlightRecord;
 use super::inputs::{Batch, batch, fit_normalisation, precision_tensor};
 use super::loss::{Losses, losses};
-use super::model::{ModelSpec, Muse, MuseConfig, MuseMode};
+use super::model::{MODEL_FORMAT, ModelSpec, Muse, MuseConfig, MuseMode};
 use super::window::{StreamInputs, WINDOW_FRAMES, Window, cut_window, window_starts};
 
 /// Errors of training and of loading a model directory.
@@ -470,6 +470,15 @@ pub fn load_model(
     device: &Device,
 ) -> Result<(Muse, MuseConfig), TrainError> {
     let config: MuseConfig = read_json(&dir.config())?;
+    if config.format != MODEL_FORMAT {
+        return Err(file_error(
+            &dir.config(),
+            format!(
+                "model format {}, this build reads format {MODEL_FORMAT} (errors in the window's frame, not the VIO's world): retrain it with muse train",
+                config.format
+            ),
+        ));
+    }
     let mut model = config.init(device);
     let mut store = SafetensorsStore::from_file(weights);
     let result = model
@@ -759,6 +768,21 @@ mod tests {
         let (_, config) = load_model(&model_dir, &model_dir.best_weights(), &Device::flex())
             .expect("best weights load");
         assert_eq!(config.spec.mode, MuseMode::NonZeroMean);
+        assert_eq!(config.format, MODEL_FORMAT);
+
+        // A model of the first format (no `format` key: errors in the VIO's
+        // world) is refused, naming its config.
+        let mut old: serde_json::Value = read_json(&model_dir.config()).expect("config");
+        old.as_object_mut().expect("an object").remove("format");
+        write_json(&model_dir.config(), &old).expect("rewritten");
+        let Err(error) = load_model(&model_dir, &model_dir.best_weights(), &Device::flex()) else {
+            panic!("a format-1 model loaded")
+        };
+        let message = error.to_string();
+        assert!(
+            message.contains("config.json") && message.contains("model format 1"),
+            "{message}"
+        );
     }
 
     #[test]

@@ -2,12 +2,23 @@
 //! per-frame inputs of its three token streams.
 //!
 //! Both trajectories share the window's first pose (paper section III-A):
-//! the ground truth is moved into the VIO's world so that it coincides with
-//! the VIO at the window start, `T_gt'_i = T_hat_s T_gt_s^-1 T_gt_i`, and the
-//! error is `xi_i = log(T_gt'_i T_hat_i^-1) = [rho; phi]` (m, rad), a left
-//! perturbation in the VIO's world, so that `T_gt'_i = exp(xi_i) T_hat_i`
-//! and a prediction corrects the VIO as `exp(mu_i) T_hat_i` with no ground
-//! truth needed at run time. `xi_s = 0` by construction.
+//! each is expressed in its own body frame at the window start, the
+//! window's frame `s`, so that both start at the identity,
+//! `T_gt'_i = T_gt_s^-1 T_gt_i` and `T_hat'_i = T_hat_s^-1 T_hat_i`, and the
+//! error is `xi_i = log(T_gt'_i T_hat'_i^-1) = [rho; phi]` (m, rad), a left
+//! perturbation in the window's frame, so that `T_gt'_i = exp(xi_i)
+//! T_hat'_i` and a prediction corrects the VIO as `T_hat_s exp(mu_i)
+//! T_hat'_i` in its world, with no ground truth needed at run time. `xi_s =
+//! 0` by construction.
+//!
+//! The window's frame, not the world, because a VIO's systematic errors
+//! live in its body frame: a rig's wrong camera-IMU calibration, or a scale
+//! error, gives the same `xi` for the same motion whatever the heading and
+//! place of the window start, which the network never sees. In the world
+//! frame the same error turns with the heading and grows with the distance
+//! from the world origin (the lever arm of a rotation error). The two are
+//! related by the adjoint of the VIO's start pose, `xi_world = Ad(T_hat_s)
+//! xi`, so likelihoods and NEES are the same in both.
 
 use nalgebra::{Matrix6, Vector6};
 use serde::{Deserialize, Serialize};
@@ -98,9 +109,10 @@ impl StreamInputs {
 }
 
 /// Length of a frame's odometry token input: the VIO's motion since the
-/// window start (world displacement, m; rotation vector of `R_i R_s^T`,
-/// rad), then the VIO's covariance of that motion as half log variances
-/// (6) and correlations (15, upper triangle row by row).
+/// window start in the window's frame (the translation of `T_hat'_i`, m;
+/// the rotation vector of `R_s^T R_i`, rad), then the VIO's covariance of
+/// that motion, in the window's frame, as half log variances (6) and
+/// correlations (15, upper triangle row by row).
 pub const ODOMETRY_FEATURE_DIM: usize = 27;
 
 /// Length of the raw VIO motion fed to the skip connection: the first six
@@ -118,20 +130,25 @@ pub struct Window {
     pub start: usize,
     /// Frame times, ns.
     pub timestamps_ns: Vec<i64>,
-    /// The VIO's poses, `world_from_body` in the VIO's world.
-    pub world_from_body_vio: Vec<SE3>,
-    /// Ground truth re-anchored into the VIO's world at the window start.
-    pub world_from_body_true: Vec<SE3>,
-    /// The errors `xi_i = log(T_gt'_i T_hat_i^-1)`, `[rho; phi]`, m and rad.
+    /// The VIO's world pose at the window start, `T_hat_s`: where the
+    /// window's frame sits in the VIO's world.
+    pub world_from_anchor_vio: SE3,
+    /// The VIO's poses in the window's frame, `T_hat'_i = T_hat_s^-1 T_hat_i`.
+    pub anchor_from_body_vio: Vec<SE3>,
+    /// The true poses in the window's frame, `T_gt'_i = T_gt_s^-1 T_gt_i`.
+    pub anchor_from_body_true: Vec<SE3>,
+    /// The errors `xi_i = log(T_gt'_i T_hat'_i^-1)`, `[rho; phi]`, m and rad.
     pub errors: Vec<Vector6<f64>>,
     /// The VIO's covariance growth since the window start, `Sigma_i -
-    /// Sigma_s`, with negative eigenvalues (updates can shrink the
-    /// covariance) raised to a floor of 1e-10: the VIO's own covariance of
-    /// `xi_i` if the error at the start and its growth over the window were
-    /// independent. An odometry input, and one filter baseline.
+    /// Sigma_s` in the window's frame, with negative eigenvalues (updates
+    /// can shrink the covariance) raised to a floor of 1e-10: the
+    /// VIO's own covariance of `xi_i` if the error at the start and its
+    /// growth over the window were independent. An odometry input, and one
+    /// filter baseline.
     pub vio_covariance: Vec<Matrix6<f64>>,
     /// The VIO's covariance as it reports it, `Sigma_i` (of the error since
-    /// its own start): the filter baseline as the paper uses MSCKF's.
+    /// its own start), in the window's frame: the filter baseline as the
+    /// paper uses MSCKF's.
     pub vio_covariance_absolute: Vec<Matrix6<f64>>,
     /// Image token inputs, `[frames][StreamInputs::image_dim]`, row-major.
     pub image: Vec<f32>,
@@ -177,12 +194,13 @@ pub fn window_starts(frames: usize, len: usize, stride: usize) -> Vec<usize> {
 pub fn cut_window(flight: &FlightRecord, start: usize, len: usize, inputs: StreamInputs) -> Window {
     let frames = &flight.frames[start..start + len];
     let anchor = &frames[0];
-    let vio_from_true = anchor.world_from_body_vio * anchor.world_from_body_true.inverse();
+    let anchor_from_world_true = anchor.world_from_body_true.inverse();
     let mut window = Window {
         start,
         timestamps_ns: Vec::with_capacity(len),
-        world_from_body_vio: Vec::with_capacity(len),
-        world_from_body_true: Vec::with_capacity(len),
+        world_from_anchor_vio: anchor.world_from_body_vio,
+        anchor_from_body_vio: Vec::with_capacity(len),
+        anchor_from_body_true: Vec::with_capacity(len),
         errors: Vec::with_capacity(len),
         vio_covariance: Vec::with_capacity(len),
         vio_covariance_absolute: Vec::with_capacity(len),
@@ -191,32 +209,82 @@ pub fn cut_window(flight: &FlightRecord, start: usize, len: usize, inputs: Strea
         odometry: Vec::with_capacity(len * ODOMETRY_FEATURE_DIM),
         fault_active: Vec::with_capacity(len),
     };
+    let anchor_frame = AnchorFrame::of(anchor);
     for frame in frames {
-        let world_from_body_true = vio_from_true * frame.world_from_body_true;
-        let covariance = relative_covariance(&frame.vio_covariance, &anchor.vio_covariance);
+        let anchor_from_body_true = anchor_from_world_true * frame.world_from_body_true;
+        let vio = anchor_frame.vio(frame);
         window.timestamps_ns.push(frame.timestamp_ns);
         window.errors.push(se3::log(
-            &(world_from_body_true * frame.world_from_body_vio.inverse()),
+            &(anchor_from_body_true * vio.anchor_from_body.inverse()),
         ));
-        window.world_from_body_vio.push(frame.world_from_body_vio);
-        window.world_from_body_true.push(world_from_body_true);
+        window.anchor_from_body_true.push(anchor_from_body_true);
         inputs.push_image(frame, &mut window.image);
         inputs.push_imu(frame, &mut window.imu);
-        window
-            .odometry
-            .extend(odometry_features(frame, anchor, &covariance));
-        window.vio_covariance.push(covariance);
-        window.vio_covariance_absolute.push(frame.vio_covariance);
+        window.odometry.extend(vio.odometry_features());
+        window.anchor_from_body_vio.push(vio.anchor_from_body);
+        window.vio_covariance.push(vio.covariance_growth);
+        window.vio_covariance_absolute.push(vio.covariance);
         window.fault_active.push(frame.fault_active);
     }
     window
 }
 
+/// The frame of a window: the VIO's body frame at the window's first frame.
+#[derive(Debug, Clone)]
+pub(super) struct AnchorFrame {
+    /// `T_hat_s^-1`.
+    anchor_from_world: SE3,
+    /// `Ad(T_hat_s^-1)`: a left perturbation in the VIO's world to one in
+    /// the window's frame.
+    adjoint: Matrix6<f64>,
+    /// The VIO's covariance at the window start, `Sigma_s`, in this frame.
+    anchor_covariance: Matrix6<f64>,
+}
+
+/// A frame's VIO output in its window's frame.
+#[derive(Debug, Clone)]
+pub(super) struct AnchoredVio {
+    /// `T_hat'_i = T_hat_s^-1 T_hat_i`.
+    pub anchor_from_body: SE3,
+    /// The covariance growth `Sigma_i - Sigma_s` (floored, see
+    /// [`Window::vio_covariance`]) in the window's frame.
+    pub covariance_growth: Matrix6<f64>,
+    /// The reported covariance `Sigma_i` in the window's frame.
+    pub covariance: Matrix6<f64>,
+}
+
+impl AnchorFrame {
+    /// The frame of a window that starts at `anchor`.
+    pub(super) fn of(anchor: &FrameRecord) -> Self {
+        let anchor_from_world = anchor.world_from_body_vio.inverse();
+        let adjoint = se3::adjoint(&anchor_from_world);
+        Self {
+            anchor_from_world,
+            adjoint,
+            anchor_covariance: moved_covariance(&adjoint, &anchor.vio_covariance),
+        }
+    }
+
+    /// `frame`'s VIO pose and covariances in this frame.
+    pub(super) fn vio(&self, frame: &FrameRecord) -> AnchoredVio {
+        let covariance = moved_covariance(&self.adjoint, &frame.vio_covariance);
+        AnchoredVio {
+            anchor_from_body: self.anchor_from_world * frame.world_from_body_vio,
+            covariance_growth: relative_covariance(&covariance, &self.anchor_covariance),
+            covariance,
+        }
+    }
+}
+
+/// The covariance `Sigma` of a left error moved by `adjoint`: `Ad Sigma
+/// Ad^T`, symmetrised.
+fn moved_covariance(adjoint: &Matrix6<f64>, covariance: &Matrix6<f64>) -> Matrix6<f64> {
+    let moved = adjoint * covariance * adjoint.transpose();
+    (moved + moved.transpose()) * 0.5
+}
+
 /// `Sigma_i - Sigma_s`, symmetrised, eigenvalues raised to 1e-10.
-pub(super) fn relative_covariance(
-    covariance: &Matrix6<f64>,
-    anchor: &Matrix6<f64>,
-) -> Matrix6<f64> {
+fn relative_covariance(covariance: &Matrix6<f64>, anchor: &Matrix6<f64>) -> Matrix6<f64> {
     with_eigenvalues_floored(&(covariance - anchor), 1e-10)
 }
 
@@ -232,18 +300,22 @@ pub(super) fn with_eigenvalues_floored(matrix: &Matrix6<f64>, floor: f64) -> Mat
     (recomposed + recomposed.transpose()) * 0.5
 }
 
-/// The odometry token input of `frame` in a window anchored at `anchor`
-/// (layout at [`ODOMETRY_FEATURE_DIM`]).
-pub(super) fn odometry_features(
-    frame: &FrameRecord,
-    anchor: &FrameRecord,
+impl AnchoredVio {
+    /// The frame's odometry token input (layout at [`ODOMETRY_FEATURE_DIM`]).
+    pub(super) fn odometry_features(&self) -> [f32; ODOMETRY_FEATURE_DIM] {
+        odometry_features(&self.anchor_from_body, &self.covariance_growth)
+    }
+}
+
+/// The odometry token input of a frame whose VIO pose in the window's frame
+/// is `anchor_from_body_vio`, with the VIO's covariance growth `covariance`
+/// in that frame.
+fn odometry_features(
+    anchor_from_body_vio: &SE3,
     covariance: &Matrix6<f64>,
 ) -> [f32; ODOMETRY_FEATURE_DIM] {
-    let displacement = frame.world_from_body_vio.translation.vector
-        - anchor.world_from_body_vio.translation.vector;
-    let rotation = so3::log(
-        &(frame.world_from_body_vio.rotation * anchor.world_from_body_vio.rotation.inverse()),
-    );
+    let displacement = anchor_from_body_vio.translation.vector;
+    let rotation = so3::log(&anchor_from_body_vio.rotation);
     let mut features = [0.0f32; ODOMETRY_FEATURE_DIM];
     let mut slot = features.iter_mut();
     let mut push = |value: f64| {
@@ -320,26 +392,72 @@ mod tests {
         for error in &window.errors {
             assert!(error.norm() < 1e-12, "error {error} without drift");
         }
-        assert!(
-            (window.world_from_body_true[0].translation.vector
-                - window.world_from_body_vio[0].translation.vector)
-                .norm()
-                < 1e-12
-        );
+        for start in [
+            window.anchor_from_body_true[0],
+            window.anchor_from_body_vio[0],
+        ] {
+            assert!(
+                se3::log(&start).norm() < 1e-12,
+                "both start at the identity"
+            );
+        }
     }
 
     #[test]
-    fn drift_shows_as_a_world_translation_error_that_corrects_the_vio() {
+    fn drift_shows_as_a_translation_error_in_the_window_frame_that_corrects_the_vio() {
         let drift = 0.01;
-        let window = cut_window(&flight(30, drift), 5, 10, INPUTS);
+        let data = flight(30, drift);
+        let window = cut_window(&data, 5, 10, INPUTS);
+        assert_eq!(
+            window.world_from_anchor_vio,
+            data.frames[5].world_from_body_vio
+        );
+        let anchor_from_world = window.world_from_anchor_vio.rotation.inverse();
         for (k, error) in window.errors.iter().enumerate() {
-            let expected = Vector6::new(-drift * k as f64, 0.0, 0.0, 0.0, 0.0, 0.0);
+            // The drift runs along the VIO world's x, seen from the window start.
+            let rho = anchor_from_world * Vector3::new(-drift * k as f64, 0.0, 0.0);
+            let expected = Vector6::new(rho.x, rho.y, rho.z, 0.0, 0.0, 0.0);
             assert!((error - expected).norm() < 1e-12, "frame {k}: {error}");
-            let corrected = se3::exp(error) * window.world_from_body_vio[k];
-            let truth = window.world_from_body_true[k];
+            let corrected = se3::exp(error) * window.anchor_from_body_vio[k];
+            let truth = window.anchor_from_body_true[k];
             assert!((corrected.translation.vector - truth.translation.vector).norm() < 1e-12);
             assert!(corrected.rotation.angle_to(&truth.rotation) < 1e-12);
         }
+    }
+
+    #[test]
+    fn a_body_frame_calibration_error_gives_the_same_errors_at_any_heading_and_place() {
+        // A VIO whose every pose is off by the same body-frame transform (a
+        // wrong camera-IMU calibration), flown twice: once as `flight` flies,
+        // once in a world turned by 2 rad and moved by metres.
+        let body_error = Isometry3::from_parts(
+            Translation3::new(0.01, -0.02, 0.005),
+            UnitQuaternion::from_euler_angles(0.02, -0.01, 0.03),
+        );
+        let moved = pose(3.0, -4.0, 0.5, 2.0);
+        let with_error = |world: SE3| {
+            let mut data = flight(30, 0.0);
+            let adjoint = se3::adjoint(&world);
+            for frame in &mut data.frames {
+                frame.world_from_body_true = world * frame.world_from_body_true;
+                frame.world_from_body_vio = frame.world_from_body_true * body_error;
+                // The VIO reports its covariance in its own world.
+                frame.vio_covariance = adjoint * frame.vio_covariance * adjoint.transpose();
+            }
+            cut_window(&data, 6, 12, INPUTS)
+        };
+        let (here, there) = (with_error(SE3::identity()), with_error(moved));
+        assert!(here.errors.iter().skip(1).all(|e| e.norm() > 1e-3));
+        for (k, (a, b)) in here.errors.iter().zip(&there.errors).enumerate() {
+            assert!((a - b).norm() < 1e-9, "frame {k}: {a} against {b}");
+        }
+        assert!(
+            here.odometry
+                .iter()
+                .zip(&there.odometry)
+                .all(|(a, b)| (a - b).abs() < 1e-5),
+            "the odometry inputs do not see the world either"
+        );
     }
 
     #[test]
@@ -352,22 +470,31 @@ mod tests {
             row(0)[..6].iter().all(|&v| v.abs() < 1e-6),
             "anchor motion is zero"
         );
-        let expected = data.frames[7].world_from_body_vio.translation.vector
-            - data.frames[4].world_from_body_vio.translation.vector;
-        let displacement = Vector3::new(
-            f64::from(row(3)[0]),
-            f64::from(row(3)[1]),
-            f64::from(row(3)[2]),
-        );
-        assert!((displacement - expected).norm() < 1e-6);
-        // Sigma_i - Sigma_s = 3e-4 I at k = 3: half log variance, no correlation.
-        assert!(
-            row(3)[6..12]
-                .iter()
-                .all(|&v| (f64::from(v) - 0.5 * 3e-4f64.ln()).abs() < 1e-5)
-        );
-        assert!(row(3)[12..].iter().all(|&v| v.abs() < 1e-6));
-        assert!((window.vio_covariance[3] - Matrix6::identity() * 3e-4).norm() < 1e-12);
+        let start = data.frames[4].world_from_body_vio;
+        let motion = start.inverse() * data.frames[7].world_from_body_vio;
+        let expected: Vec<f64> = motion
+            .translation
+            .vector
+            .iter()
+            .chain(so3::log(&motion.rotation).iter())
+            .copied()
+            .collect();
+        for (feature, expected) in row(3)[..6].iter().zip(&expected) {
+            assert!((f64::from(*feature) - expected).abs() < 1e-6);
+        }
+        // Sigma_i - Sigma_s = 3e-4 I at k = 3 in the world, moved into the
+        // window's frame by the adjoint of the start's inverse.
+        let adjoint = se3::adjoint(&start.inverse());
+        let growth = adjoint * Matrix6::identity() * 3e-4 * adjoint.transpose();
+        assert!((window.vio_covariance[3] - growth).norm() < 1e-12);
+        for k in 0..6 {
+            let half_log = 0.5 * growth[(k, k)].ln();
+            assert!((f64::from(row(3)[6 + k]) - half_log).abs() < 1e-5);
+        }
+        let first_correlation = growth[(0, 1)] / (growth[(0, 0)] * growth[(1, 1)]).sqrt();
+        assert!((f64::from(row(3)[12]) - first_correlation).abs() < 1e-5);
+        let reported = adjoint * data.frames[7].vio_covariance * adjoint.transpose();
+        assert!((window.vio_covariance_absolute[3] - reported).norm() < 1e-12);
         assert!(window.vio_covariance[0].symmetric_eigenvalues().min() > 0.0);
         assert_eq!(window.fault_active.iter().filter(|&&f| f).count(), 0);
         assert!(cut_window(&data, 0, 10, INPUTS).has_fault());
