@@ -208,25 +208,45 @@ impl Suite {
     /// Reads a suite file and resolves its runs; relative scenario paths are
     /// resolved against the file's folder.
     pub fn load(path: &Path) -> Result<Self, SuiteError> {
+        Self::load_with(path, Inheritance::Allowed)
+    }
+
+    fn load_with(path: &Path, inheritance: Inheritance) -> Result<Self, SuiteError> {
         let text = std::fs::read_to_string(path).map_err(|source| SuiteError::Read {
             path: path.to_path_buf(),
             source,
         })?;
         let base_dir = path.parent().unwrap_or(Path::new(""));
-        Self::from_toml(&text, &path.display().to_string(), base_dir)
+        Self::parse(&text, &path.display().to_string(), base_dir, inheritance)
     }
 
     /// Parses a suite from TOML text and resolves its runs; `origin` names
     /// the text in errors, `base_dir` resolves relative scenario paths.
     pub fn from_toml(text: &str, origin: &str, base_dir: &Path) -> Result<Self, SuiteError> {
+        Self::parse(text, origin, base_dir, Inheritance::Allowed)
+    }
+
+    fn parse(
+        text: &str,
+        origin: &str,
+        base_dir: &Path,
+        inheritance: Inheritance,
+    ) -> Result<Self, SuiteError> {
         let file: SuiteFile = toml::from_str(text).map_err(|e| SuiteError::Parse {
             origin: origin.to_string(),
             message: e.to_string().trim_end().to_string(),
         })?;
         let at = Locator { text, origin };
-        let mut runs = match &file.runs_from {
-            Some(reference) => inherited_runs(reference, base_dir, &at)?,
-            None => Vec::new(),
+        let mut runs = match (&file.runs_from, inheritance) {
+            (Some(reference), Inheritance::Refused) => {
+                return Err(at.field_error(
+                    reference.span(),
+                    "runs_from".to_string(),
+                    "this suite's runs are taken by another's runs_from, and suites inherit from one level only",
+                ));
+            }
+            (Some(reference), Inheritance::Allowed) => inherited_runs(reference, base_dir, &at)?,
+            (None, _) => Vec::new(),
         };
         let mut first_line: HashMap<String, String> = runs
             .iter()
@@ -276,6 +296,14 @@ impl Suite {
     }
 }
 
+/// Whether a suite may take another suite's runs (`runs_from`): not when
+/// its own runs are being taken, so that inheritance is one level deep.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Inheritance {
+    Allowed,
+    Refused,
+}
+
 /// The runs of the suite file `reference` (relative to `base_dir`), for
 /// `runs_from`; that file may not use `runs_from` itself.
 fn inherited_runs(
@@ -283,23 +311,9 @@ fn inherited_runs(
     base_dir: &Path,
     at: &Locator,
 ) -> Result<Vec<SuiteRun>, SuiteError> {
-    let path = base_dir.join(reference.get_ref());
-    let problem =
-        |message: String| at.field_error(reference.span(), "runs_from".to_string(), message);
-    let text = std::fs::read_to_string(&path)
-        .map_err(|e| problem(format!("cannot read suite {}: {e}", path.display())))?;
-    let from: toml::Table = toml::from_str(&text)
-        .map_err(|e| problem(format!("{}: {}", path.display(), e.to_string().trim_end())))?;
-    if from.contains_key("runs_from") {
-        return Err(problem(format!(
-            "{} uses runs_from itself; a suite inherits from one level only",
-            path.display()
-        )));
-    }
-    let base = path.parent().unwrap_or(Path::new(""));
-    let suite = Suite::from_toml(&text, &path.display().to_string(), base)
-        .map_err(|e| problem(e.to_string()))?;
-    Ok(suite.runs)
+    Suite::load_with(&base_dir.join(reference.get_ref()), Inheritance::Refused)
+        .map(|suite| suite.runs)
+        .map_err(|e| at.field_error(reference.span(), "runs_from".to_string(), e))
 }
 
 /// Appends the rig's `calibration_error` to `run` as an `extrinsic_error`
