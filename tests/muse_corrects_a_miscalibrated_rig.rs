@@ -11,20 +11,15 @@ mod common;
 
 use std::path::Path;
 
-use common::score;
+use common::{rmse_ratio, score};
 use muse_estimator::muse::evaluation::{
-    EmpiricalCovariances, MethodScore, evaluation_chunks, markdown_table, score_methods,
+    EmpiricalCovariances, evaluation_chunks, markdown_table, score_methods,
 };
 use muse_estimator::muse::predict::MuseEstimator;
 use muse_estimator::muse::train::{ModelDir, read_json};
 
 const MODEL: &str = "models/muse-miscalibrated-rig";
 const RAW: &str = "raw VIO + filter covariance";
-
-/// MUSE's translation RMSE over the raw VIO's.
-fn rmse_ratio(scores: &[MethodScore]) -> f64 {
-    score("MUSE", scores).metrics.translation_rmse_m / score(RAW, scores).metrics.translation_rmse_m
-}
 
 #[test]
 fn muse_removes_most_of_the_drift_of_a_miscalibrated_rig() {

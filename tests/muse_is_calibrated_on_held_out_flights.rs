@@ -9,9 +9,9 @@ mod common;
 
 use std::path::Path;
 
-use common::score;
+use common::{rmse_ratio, score};
 use muse_estimator::muse::evaluation::{
-    EmpiricalCovariances, MethodScore, evaluation_chunks, markdown_table, score_methods,
+    EmpiricalCovariances, evaluation_chunks, markdown_table, score_methods,
 };
 use muse_estimator::muse::flight::FlightRecord;
 use muse_estimator::muse::predict::MuseEstimator;
@@ -112,13 +112,7 @@ fn muse_is_better_calibrated_than_the_baselines_and_does_no_harm() {
         muse.metrics.mean_nees,
         filter.metrics.mean_nees
     );
-    let ratio = |scores: &[MethodScore]| {
-        score("MUSE", scores).metrics.translation_rmse_m
-            / score("raw VIO + filter covariance", scores)
-                .metrics
-                .translation_rmse_m
-    };
-    let (clean_ratio, faulted_ratio) = (ratio(clean), ratio(faulted));
+    let (clean_ratio, faulted_ratio) = (rmse_ratio(clean), rmse_ratio(faulted));
     println!("translation RMSE MUSE / raw VIO: clean {clean_ratio:.3}, faulted {faulted_ratio:.3}");
     assert!(
         clean_ratio <= 1.02,

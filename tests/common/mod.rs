@@ -166,3 +166,11 @@ pub fn score<'a>(method: &str, scores: &'a [MethodScore]) -> &'a MethodScore {
         .find(|s| s.method == method)
         .unwrap_or_else(|| panic!("no {method} row"))
 }
+
+/// MUSE's translation RMSE over the raw VIO's, in a table of scores.
+pub fn rmse_ratio(scores: &[MethodScore]) -> f64 {
+    score("MUSE", scores).metrics.translation_rmse_m
+        / score("raw VIO + filter covariance", scores)
+            .metrics
+            .translation_rmse_m
+}
