@@ -3,10 +3,16 @@
 //! With the interleaved token layout, frame `i`'s output depends on frames
 //! `<= i` only, and Mamba is a recurrence: each block keeps its last three
 //! convolution inputs and its scan state `h`. [`MuseStream`] holds those
-//! states and runs the network token by token in plain `f32` loops over
-//! the trained weights (copied out of the burn module once; the blocks are
-//! compiled for AVX2 and FMA when the CPU has them), so an update
-//! costs three tokens through the network instead of a whole window. It
+//! states and runs the network in plain `f32` loops over the trained
+//! weights (copied out of the burn module once; compiled for AVX2 and FMA
+//! when the CPU has them), so an update costs three tokens through the
+//! network instead of a whole window. The frame's tokens go through each
+//! block together: a token's projections do not depend on the tokens
+//! beside it in the same block, only its convolution and scan do, so each
+//! weight matrix is read once a frame instead of once a token. The scan
+//! state is kept state-major (`[state][inner]`, as the window kernel's
+//! forward), so its loops run over the 256 channels and vectorise, as do
+//! the activations (built on [`exp_nonpositive`], with no library call). It
 //! gives the same Gaussians as [`super::predict::MuseEstimator::predict`]
 //! on the window of the frames pushed so far.
 //!
@@ -70,11 +76,51 @@ impl Dense {
 
     #[inline(always)]
     fn apply(&self, x: &[f32]) -> Vec<f32> {
-        let mut y = self.bias.clone();
-        for (row, &xi) in self.weight.chunks_exact(self.output).zip(x) {
-            y.iter_mut().zip(row).for_each(|(yo, w)| *yo += xi * w);
-        }
+        let [y] = self.apply_each([x]);
         y
+    }
+
+    /// [`Self::apply`] of each of `N` inputs, reading each weight row once
+    /// for all of them; rows are taken four at a time, so that each output
+    /// is loaded and stored once per four inputs.
+    #[inline(always)]
+    fn apply_each<const N: usize>(&self, xs: [&[f32]; N]) -> [Vec<f32>; N] {
+        let output = self.output;
+        let mut ys: [Vec<f32>; N] = std::array::from_fn(|_| self.bias.clone());
+        let quads = self.weight.chunks_exact(4 * output);
+        let tail_start = self.weight.len() / output / 4 * 4;
+        for (q, quad) in quads.enumerate() {
+            let (r0, rest) = quad.split_at(output);
+            let (r1, rest) = rest.split_at(output);
+            let (r2, r3) = rest.split_at(output);
+            for (y, x) in ys.iter_mut().zip(&xs) {
+                let [x0, x1, x2, x3] = [x[4 * q], x[4 * q + 1], x[4 * q + 2], x[4 * q + 3]];
+                for ((((y, a), b), c), d) in y.iter_mut().zip(r0).zip(r1).zip(r2).zip(r3) {
+                    *y += x0 * a + x1 * b + x2 * c + x3 * d;
+                }
+            }
+        }
+        let tail = self.weight[tail_start * output..].chunks_exact(output);
+        for (i, row) in (tail_start..).zip(tail) {
+            for (y, x) in ys.iter_mut().zip(&xs) {
+                let xi = x[i];
+                for (y, w) in y.iter_mut().zip(row) {
+                    *y += xi * w;
+                }
+            }
+        }
+        ys
+    }
+
+    /// [`Self::apply`] of each of a frame's inputs (one to three tokens).
+    #[inline(always)]
+    fn apply_all(&self, xs: &[&[f32]]) -> Vec<Vec<f32>> {
+        match *xs {
+            [a] => self.apply_each([a]).into(),
+            [a, b] => self.apply_each([a, b]).into(),
+            [a, b, c] => self.apply_each([a, b, c]).into(),
+            _ => xs.iter().map(|x| self.apply(x)).collect(),
+        }
     }
 }
 
@@ -85,21 +131,46 @@ fn gelu(x: f32) -> f32 {
 
 /// The error function, Abramowitz and Stegun 7.1.26 refined: absolute error
 /// below 1.5e-7.
+#[inline(always)]
 fn erf(x: f32) -> f32 {
     let t = 1.0 / (1.0 + 0.327_591_1 * x.abs());
     let poly = t
         * (0.254_829_6
             + t * (-0.284_496_74 + t * (1.421_413_7 + t * (-1.453_152_1 + t * 1.061_405_4))));
-    let magnitude = 1.0 - poly * (-x * x).exp();
+    let magnitude = 1.0 - poly * exp_nonpositive(-x * x);
     magnitude.copysign(x)
 }
 
-fn silu(x: f32) -> f32 {
-    x / (1.0 + (-x).exp())
+/// `1 / (1 + exp(-x))` from `exp(-|x|)`, which never overflows.
+#[inline(always)]
+fn sigmoid(x: f32) -> f32 {
+    let e = exp_nonpositive(-x.abs());
+    let positive = 1.0 / (1.0 + e);
+    if x >= 0.0 { positive } else { e * positive }
 }
 
+#[inline(always)]
+fn silu(x: f32) -> f32 {
+    x * sigmoid(x)
+}
+
+/// `ln(1 + e)` for `e` in `[0, 1]`, as `2 atanh(s)` with `s = e / (2 + e)`
+/// in `[0, 1/3]`: the odd series to `s^13` is off by under 1e-8.
+#[inline(always)]
+fn ln_1p_unit(e: f32) -> f32 {
+    let s = e / (2.0 + e);
+    let s2 = s * s;
+    let series = 1.0
+        + s2 * (1.0 / 3.0
+            + s2 * (1.0 / 5.0
+                + s2 * (1.0 / 7.0 + s2 * (1.0 / 9.0 + s2 * (1.0 / 11.0 + s2 / 13.0)))));
+    2.0 * s * series
+}
+
+/// `ln(1 + exp(x))`, as `max(x, 0) + ln(1 + exp(-|x|))`.
+#[inline(always)]
 fn softplus(x: f32) -> f32 {
-    x.max(0.0) + (-x.abs()).exp().ln_1p()
+    x.max(0.0) + ln_1p_unit(exp_nonpositive(-x.abs()))
 }
 
 /// `Linear -> GELU -> Linear`.
@@ -117,6 +188,7 @@ impl Mlp {
         }
     }
 
+    #[inline(always)]
     fn apply(&self, x: &[f32]) -> Vec<f32> {
         let hidden: Vec<f32> = self.hidden.apply(x).into_iter().map(gelu).collect();
         self.output.apply(&hidden)
@@ -140,6 +212,7 @@ impl TokenEncoder {
         }
     }
 
+    #[inline(always)]
     fn apply(&self, x: &[f32]) -> Vec<f32> {
         let encoded: Vec<f32> = self.encode.apply(x).into_iter().map(gelu).collect();
         let hidden: Vec<f32> = self
@@ -188,7 +261,7 @@ struct BlockWeights {
     conv_bias: Vec<f32>,
     x_proj: Dense,
     dt_proj: Dense,
-    /// `A = -exp(A_log)`, `[inner][state]`.
+    /// `A = -exp(A_log)`, state-major: `[state][inner]`.
     a: Vec<f32>,
     d: Vec<f32>,
     out_proj: Dense,
@@ -206,7 +279,7 @@ impl BlockWeights {
             conv_bias: param_values(&block.conv_bias),
             x_proj: Dense::of(&block.x_proj),
             dt_proj: Dense::of(&block.dt_proj),
-            a: param_values(&block.a_log)
+            a: state_major(&param_values(&block.a_log), block.state)
                 .into_iter()
                 .map(|v| -v.exp())
                 .collect(),
@@ -219,12 +292,20 @@ impl BlockWeights {
     }
 }
 
+/// A `[inner][state]` matrix as `[state][inner]`.
+fn state_major(channel_major: &[f32], state: usize) -> Vec<f32> {
+    let inner = channel_major.len() / state;
+    (0..state * inner)
+        .map(|k| channel_major[(k % inner) * state + k / inner])
+        .collect()
+}
+
 /// One block's recurrent state.
 #[derive(Debug, Clone)]
 struct BlockState {
     /// The last `kernel - 1` convolution inputs, oldest first, `[kernel - 1][inner]`.
     conv: Vec<f32>,
-    /// The scan state, `[inner][state]`.
+    /// The scan state, `[state][inner]`.
     h: Vec<f32>,
 }
 
@@ -236,12 +317,53 @@ impl BlockWeights {
         }
     }
 
-    /// `x + mixer(RMSNorm(x))` for one token, advancing `state`.
+    /// `x + mixer(RMSNorm(x))` for each of a frame's tokens, in order,
+    /// advancing `state` over them.
     #[inline(always)]
-    fn step(&self, state: &mut BlockState, x: &mut [f32]) {
+    fn step(&self, state: &mut BlockState, tokens: &mut [Vec<f32>]) {
         let inner = self.inner;
-        let projected = self.in_proj.apply(&self.norm.apply(x));
-        let (input, gate) = projected.split_at(inner);
+        let normed: Vec<Vec<f32>> = tokens.iter().map(|x| self.norm.apply(x)).collect();
+        let projected = self.in_proj.apply_all(&slices(&normed));
+        // Loops rather than closures: a closure's fold can be compiled on
+        // its own, without the caller's AVX2.
+        let mut activated = Vec::with_capacity(tokens.len());
+        for p in &projected {
+            let mut convolved = self.convolve(state, &p[..inner]);
+            for v in &mut convolved {
+                *v = silu(*v);
+            }
+            activated.push(convolved);
+        }
+        let parameters = self.x_proj.apply_all(&slices(&activated));
+        let dts: Vec<&[f32]> = parameters.iter().map(|p| &p[..self.dt_rank]).collect();
+        let mut deltas = self.dt_proj.apply_all(&dts);
+        for delta in &mut deltas {
+            for dt in delta.iter_mut() {
+                *dt = softplus(*dt);
+            }
+        }
+        let mut gated = Vec::with_capacity(tokens.len());
+        for t in 0..tokens.len() {
+            let (b, c) = parameters[t][self.dt_rank..].split_at(self.state);
+            let mut y = self.scan(state, &deltas[t], &activated[t], b, c);
+            for (y, z) in y.iter_mut().zip(&projected[t][inner..]) {
+                *y *= silu(*z);
+            }
+            gated.push(y);
+        }
+        for (x, out) in tokens
+            .iter_mut()
+            .zip(self.out_proj.apply_all(&slices(&gated)))
+        {
+            x.iter_mut().zip(out).for_each(|(v, o)| *v += o);
+        }
+    }
+
+    /// The causal depthwise convolution of the next input, which it pushes
+    /// into `state`.
+    #[inline(always)]
+    fn convolve(&self, state: &mut BlockState, input: &[f32]) -> Vec<f32> {
+        let inner = self.inner;
         let mut convolved = self.conv_bias.clone();
         for (tap, weights) in self.conv_weight.chunks_exact(inner).enumerate() {
             let source = if tap + 1 == CONV_KERNEL {
@@ -257,28 +379,44 @@ impl BlockWeights {
         state.conv.copy_within(inner.., 0);
         let newest = (CONV_KERNEL - 2) * inner;
         state.conv[newest..].copy_from_slice(input);
-        let activated: Vec<f32> = convolved.into_iter().map(silu).collect();
-        let parameters = self.x_proj.apply(&activated);
-        let (dt, rest) = parameters.split_at(self.dt_rank);
-        let (b, c) = rest.split_at(self.state);
-        let delta: Vec<f32> = self.dt_proj.apply(dt).into_iter().map(softplus).collect();
-        let mut y = vec![0.0f32; inner];
-        for channel in 0..inner {
-            let h = &mut state.h[channel * self.state..(channel + 1) * self.state];
-            let a = &self.a[channel * self.state..(channel + 1) * self.state];
-            let (dt, u) = (delta[channel], activated[channel]);
-            for n in 0..self.state {
-                h[n] = exp_nonpositive(dt * a[n]) * h[n] + dt * b[n] * u;
-            }
-            let out = self.d[channel] * u + h.iter().zip(c).map(|(h, c)| h * c).sum::<f32>();
-            y[channel] = out * silu(gate[channel]);
-        }
-        self.out_proj
-            .apply(&y)
-            .iter()
-            .zip(x.iter_mut())
-            .for_each(|(o, v)| *v += o);
+        convolved
     }
+
+    /// One scan step, `h = exp(delta A) h + delta B u`, `y = C h + D u`
+    /// (before the gate), advancing `state`.
+    #[inline(always)]
+    fn scan(
+        &self,
+        state: &mut BlockState,
+        delta: &[f32],
+        u: &[f32],
+        b: &[f32],
+        c: &[f32],
+    ) -> Vec<f32> {
+        let inner = self.inner;
+        let mut y: Vec<f32> = self.d.iter().zip(u).map(|(d, u)| d * u).collect();
+        let delta_u: Vec<f32> = delta.iter().zip(u).map(|(dt, u)| dt * u).collect();
+        let rows = state
+            .h
+            .chunks_exact_mut(inner)
+            .zip(self.a.chunks_exact(inner));
+        for ((h, a), (&b, &c)) in rows.zip(b.iter().zip(c)) {
+            for (((h, a), (dt, du)), y) in h
+                .iter_mut()
+                .zip(a)
+                .zip(delta.iter().zip(&delta_u))
+                .zip(y.iter_mut())
+            {
+                *h = exp_nonpositive(dt * a) * *h + b * du;
+                *y += c * *h;
+            }
+        }
+        y
+    }
+}
+
+fn slices(vectors: &[Vec<f32>]) -> Vec<&[f32]> {
+    vectors.iter().map(Vec::as_slice).collect()
 }
 
 /// A MUSE model stepping frame by frame (module doc).
@@ -298,18 +436,18 @@ pub struct MuseStream {
     anchor: Option<AnchorFrame>,
 }
 
-/// Runs one token through every block, advancing their states.
-fn run_token(blocks: &[BlockWeights], states: &mut [BlockState], token: Vec<f32>) -> Vec<f32> {
-    with_best_simd!(run_token_avx2, run_token_body, (blocks: &[BlockWeights], states: &mut [BlockState], token: Vec<f32>) -> Vec<f32>)
-}
-
+/// Runs a frame's tokens, in order, through every block, advancing their
+/// states; returns the last token's output.
 #[inline(always)]
-fn run_token_body(blocks: &[BlockWeights], states: &mut [BlockState], token: Vec<f32>) -> Vec<f32> {
-    let mut x = token;
+fn run_frame(
+    blocks: &[BlockWeights],
+    states: &mut [BlockState],
+    mut tokens: Vec<Vec<f32>>,
+) -> Vec<f32> {
     for (block, state) in blocks.iter().zip(states.iter_mut()) {
-        block.step(state, &mut x);
+        block.step(state, &mut tokens);
     }
-    x
+    tokens.pop().unwrap_or_default()
 }
 
 impl MuseStream {
@@ -357,47 +495,55 @@ impl MuseStream {
             .get_or_insert_with(|| AnchorFrame::of(frame))
             .vio(frame);
         let n = &self.normalisation;
-        let odometry = standardised(&vio.odometry_features(), &n.odometry_mean, &n.odometry_std);
         let mut image_values = Vec::with_capacity(n.image_mean.len());
         self.inputs.push_image(frame, &mut image_values);
         let mut imu_values = Vec::with_capacity(n.imu_mean.len());
         self.inputs.push_imu(frame, &mut imu_values);
         let inputs = [
-            (
-                &self.image,
-                standardised(&image_values, &n.image_mean, &n.image_std),
-            ),
-            (
-                &self.imu,
-                standardised(&imu_values, &n.imu_mean, &n.imu_std),
-            ),
-            (&self.odometry, odometry.clone()),
+            standardised(&image_values, &n.image_mean, &n.image_std),
+            standardised(&imu_values, &n.imu_mean, &n.imu_std),
+            standardised(&vio.odometry_features(), &n.odometry_mean, &n.odometry_std),
         ];
-        let mut hidden = Vec::new();
-        for (encoder, input) in inputs {
-            if let Some(encoder) = encoder {
-                hidden = run_token(&self.blocks, &mut self.states, encoder.apply(&input));
-            }
-        }
-        let features = self.final_norm.apply(&hidden);
-        let mean = match &self.mean {
-            Some((decoder, skip)) => {
-                let mut mean = decoder.apply(&features);
-                if let Some(skip) = skip {
-                    mean.iter_mut()
-                        .zip(skip.apply(&odometry[..SKIP_FEATURE_DIM]))
-                        .for_each(|(m, s)| *m += s);
-                }
-                mean
-            }
-            None => vec![0.0; 6],
-        };
+        let (mean, ldl) = network(self, &inputs);
+        let n = &self.normalisation;
         n.physical_gaussian(
             &mean,
-            &self.covariance.apply(&features),
+            &ldl,
             &n.covariance_factor(self.covariance_base, &vio.covariance),
         )
     }
+}
+
+/// The network on a frame's standardised inputs (image, IMU, odometry),
+/// advancing the stream's block states: the mean (zeros in zero-mean
+/// mode) and the LDL values, in standardised units.
+fn network(stream: &mut MuseStream, inputs: &[Vec<f32>; 3]) -> (Vec<f32>, Vec<f32>) {
+    with_best_simd!(network_avx2, network_body, (stream: &mut MuseStream, inputs: &[Vec<f32>; 3]) -> (Vec<f32>, Vec<f32>))
+}
+
+#[inline(always)]
+fn network_body(stream: &mut MuseStream, inputs: &[Vec<f32>; 3]) -> (Vec<f32>, Vec<f32>) {
+    let encoders = [&stream.image, &stream.imu, &stream.odometry];
+    let tokens = encoders
+        .into_iter()
+        .zip(inputs)
+        .filter_map(|(encoder, input)| encoder.as_ref().map(|e| e.apply(input)))
+        .collect();
+    let hidden = run_frame(&stream.blocks, &mut stream.states, tokens);
+    let features = stream.final_norm.apply(&hidden);
+    let mean = match &stream.mean {
+        Some((decoder, skip)) => {
+            let mut mean = decoder.apply(&features);
+            if let Some(skip) = skip {
+                mean.iter_mut()
+                    .zip(skip.apply(&inputs[2][..SKIP_FEATURE_DIM]))
+                    .for_each(|(m, s)| *m += s);
+            }
+            mean
+        }
+        None => vec![0.0; 6],
+    };
+    (mean, stream.covariance.apply(&features))
 }
 
 #[cfg(test)]
@@ -480,6 +626,45 @@ mod tests {
                 "{base:?}: worst relative difference stream vs window {worst:e}"
             );
         }
+    }
+
+    /// `erf(x) = 2 / sqrt(pi) * int_0^x exp(-t^2) dt` by Simpson's rule (the
+    /// integrand is below 1e-27 past 8).
+    fn erf_by_simpson(x: f64) -> f64 {
+        let end = x.abs().min(8.0);
+        let steps = 400;
+        let h = end / steps as f64;
+        let f = |k: usize| (-(k as f64 * h).powi(2)).exp();
+        let inner: f64 = (1..steps)
+            .map(|k| if k % 2 == 1 { 4.0 } else { 2.0 } * f(k))
+            .sum();
+        let integral = h / 3.0 * (f(0) + inner + f(steps));
+        (2.0 / std::f64::consts::PI.sqrt() * integral).copysign(x)
+    }
+
+    #[test]
+    fn activations_match_their_definitions_in_f64() {
+        let mut worst = [0.0f64; 3];
+        for k in -6000..=6000 {
+            let x = k as f32 * 0.005;
+            let v = f64::from(x);
+            let expected = [
+                v / (1.0 + (-v).exp()),
+                v.max(0.0) + (-v.abs()).exp().ln_1p(),
+                0.5 * v * (1.0 + erf_by_simpson(v / std::f64::consts::SQRT_2)),
+            ];
+            for (worst, (got, expected)) in worst
+                .iter_mut()
+                .zip([silu(x), softplus(x), gelu(x)].into_iter().zip(expected))
+            {
+                let error = (f64::from(got) - expected).abs() / expected.abs().max(1.0);
+                *worst = worst.max(error);
+            }
+        }
+        assert!(
+            worst.iter().all(|&e| e < 1e-6),
+            "worst error relative to max(|f|, 1) of silu, softplus, gelu: {worst:?}"
+        );
     }
 
     #[test]
