@@ -30,6 +30,7 @@ pub mod ldl;
 pub mod loss;
 pub mod mamba;
 pub mod model;
+pub mod param_ids;
 pub mod predict;
 pub mod scan;
 pub mod stream;

@@ -7,7 +7,9 @@
 //! A model directory holds `config.json` (the [`MuseConfig`]),
 //! `model.safetensors` (the weights with the best validation loss),
 //! `last.safetensors` plus `optimizer-mean.bin` / `optimizer-rest.bin`
-//! (where training stopped), `training.json` (the [`TrainingState`]) and
+//! and `param-ids.json` (where training stopped: the optimizer states are
+//! keyed by parameter ids, which [`ParamIds`] gives back to the loaded
+//! weights on resumption), `training.json` (the [`TrainingState`]) and
 //! `empirical.json` (the empirical-covariance baseline of the training set).
 //! Every file is written beside its final name and renamed into place, so a
 //! crash leaves the previous checkpoint whole.
@@ -30,6 +32,7 @@ use super::flight::FlightRecord;
 use super::inputs::{Batch, batch, fit_normalisation, precision_tensor};
 use super::loss::{Losses, losses};
 use super::model::{MODEL_FORMAT, ModelSpec, Muse, MuseConfig, MuseMode};
+use super::param_ids::ParamIds;
 use super::window::{StreamInputs, WINDOW_FRAMES, Window, cut_window, window_starts};
 
 /// Errors of training and of loading a model directory.
@@ -418,6 +421,12 @@ impl ModelDir {
         self.0.join(format!("optimizer-{part}.bin"))
     }
 
+    /// `param-ids.json`: the ids under which the optimizer states keep each
+    /// parameter of `last.safetensors`.
+    fn param_ids(&self) -> PathBuf {
+        self.0.join("param-ids.json")
+    }
+
     /// The directory itself.
     pub fn path(&self) -> &Path {
         &self.0
@@ -551,6 +560,14 @@ pub fn train(
     let (mut trainer, mut state) = if let Some(mut state) = stored {
         state.options.epochs = options.epochs;
         let (model, config) = load_model(dir, &dir.last_weights(), &device)?;
+        let ids: ParamIds = read_json(&dir.param_ids())?;
+        let (model, unmatched) = ids.restore(model);
+        if !unmatched.is_empty() {
+            return Err(file_error(
+                &dir.param_ids(),
+                format!("no id for the parameters {unmatched:?} (saved by another model?)"),
+            ));
+        }
         let mut trainer = Trainer::with_model(model, config, state.options.clone(), &device);
         trainer.optimizer_mean = load_optimizer(trainer.optimizer_mean, &dir.optimizer("mean"))?;
         trainer.optimizer_rest = load_optimizer(trainer.optimizer_rest, &dir.optimizer("rest"))?;
@@ -626,6 +643,7 @@ pub fn train(
             fs::write(partial(&path), &bytes[..]).map_err(|e| file_error(&path, e))?;
             commit(&path)?;
         }
+        write_json(&dir.param_ids(), &ParamIds::of(&trainer.model))?;
         write_json(&dir.state(), &state)?;
         progress(TrainProgress::Epoch {
             epoch,
@@ -764,7 +782,43 @@ mod tests {
             resumed.history[0], first.history[0],
             "the first epoch is kept, not redone"
         );
-        assert!(resumed.history[1].validation_loss.is_finite());
+        // The optimizer's moments and step count come back with the
+        // weights: the resumed epoch is the one a straight run trains.
+        let straight_dir = ModelDir::new(dir.path().join("straight"));
+        let straight = train(
+            &flights,
+            spec,
+            "test",
+            TrainOptions {
+                epochs: 2,
+                ..options.clone()
+            },
+            &straight_dir,
+            false,
+            &mut |_| {},
+        )
+        .expect("two epochs straight");
+        // The loaded weights' memory layout can differ from the trained
+        // ones', which moves the losses by a few ulps; restarted moments
+        // moved L_geo by 6e-5 (13 %) here.
+        let (resumed, straight) = (&resumed.history[1], &straight.history[1]);
+        let close = |a: f64, b: f64, tolerance: f64| (a - b).abs() <= tolerance;
+        assert!(
+            close(
+                resumed.training_loss,
+                straight.training_loss,
+                1e-5 * straight.training_loss.abs()
+            ) && close(
+                resumed.validation_loss,
+                straight.validation_loss,
+                1e-6 * straight.validation_loss.abs()
+            ) && (0..3).all(|k| close(
+                resumed.validation_terms[k],
+                straight.validation_terms[k],
+                1e-6
+            )),
+            "resumed {resumed:?}, straight {straight:?}"
+        );
         let (_, config) = load_model(&model_dir, &model_dir.best_weights(), &Device::flex())
             .expect("best weights load");
         assert_eq!(config.spec.mode, MuseMode::NonZeroMean);
