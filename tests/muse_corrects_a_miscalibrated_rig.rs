@@ -4,8 +4,8 @@
 //! of `muse_test.toml` flown by a rig whose written camera-IMU calibration is
 //! off by a degree. The VIO drifts on all but one of them (KAIST infinite
 //! turns too little for the calibration to matter); MUSE's mean removes
-//! over a quarter of the drift over the suite, and its likelihood is above
-//! both baselines'.
+//! at least the paper's 30 % of the drift over the suite, and its
+//! likelihood is above both baselines'.
 
 mod common;
 
@@ -49,10 +49,10 @@ fn muse_removes_most_of_the_drift_of_a_miscalibrated_rig() {
         chunks.len(),
         markdown_table(&scores)
     );
-    // The paper's target is 0.7; this model reaches about 0.72 (README).
+    // The paper's target; this model reaches about 0.65 (README).
     let ratio = rmse_ratio(&scores);
     assert!(
-        ratio <= 0.75,
+        ratio <= 0.7,
         "MUSE / raw VIO RMSE {ratio:.3} over all chunks"
     );
     let muse = score("MUSE", &scores);
