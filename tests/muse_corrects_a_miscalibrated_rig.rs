@@ -9,23 +9,15 @@
 
 mod common;
 
-use std::path::Path;
-
 use common::{rmse_ratio, score};
-use muse_estimator::muse::evaluation::{
-    EmpiricalCovariances, evaluation_chunks, markdown_table, score_methods,
-};
-use muse_estimator::muse::predict::MuseEstimator;
-use muse_estimator::muse::train::{ModelDir, read_json};
+use muse_estimator::muse::evaluation::{evaluation_chunks, markdown_table, score_methods};
 
 const MODEL: &str = "models/muse-miscalibrated-rig";
 const RAW: &str = "raw VIO + filter covariance";
 
 #[test]
 fn muse_removes_most_of_the_drift_of_a_miscalibrated_rig() {
-    let estimator = MuseEstimator::load(Path::new(MODEL)).unwrap_or_else(|e| panic!("{e}"));
-    let empirical: EmpiricalCovariances =
-        read_json(&ModelDir::new(MODEL).empirical()).unwrap_or_else(|e| panic!("{e}"));
+    let (estimator, empirical) = common::shipped_model(MODEL);
     let inputs = estimator.config().spec.inputs;
     let flights = common::suite_flights("scenarios/suites/muse_test_miscalibrated.toml");
     assert!(flights.len() >= 6, "the suite has {} runs", flights.len());

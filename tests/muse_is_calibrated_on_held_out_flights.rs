@@ -10,12 +10,9 @@ mod common;
 use std::path::Path;
 
 use common::{rmse_ratio, score};
-use muse_estimator::muse::evaluation::{
-    EmpiricalCovariances, evaluation_chunks, markdown_table, score_methods,
-};
+use muse_estimator::muse::evaluation::{evaluation_chunks, markdown_table, score_methods};
 use muse_estimator::muse::flight::FlightRecord;
 use muse_estimator::muse::predict::MuseEstimator;
-use muse_estimator::muse::train::{ModelDir, read_json};
 
 const MODEL: &str = "models/muse-default";
 const ZERO_MEAN_MODEL: &str = "models/muse-zero-mean";
@@ -25,9 +22,7 @@ fn muse_is_better_calibrated_than_the_baselines_and_does_no_harm() {
     // The non-zero-mean model against both baselines (ENCE below, LL
     // above); the zero-mean model's likelihood against the empirical
     // covariance's.
-    let estimator = MuseEstimator::load(Path::new(MODEL)).unwrap_or_else(|e| panic!("{e}"));
-    let empirical: EmpiricalCovariances =
-        read_json(&ModelDir::new(MODEL).empirical()).unwrap_or_else(|e| panic!("{e}"));
+    let (estimator, empirical) = common::shipped_model(MODEL);
     let flights = common::suite_flights("scenarios/suites/muse_test.toml");
     assert!(
         flights.len() >= 6,

@@ -5,8 +5,10 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 use muse_estimator::muse::encoders::FeatureEncoders;
-use muse_estimator::muse::evaluation::MethodScore;
+use muse_estimator::muse::evaluation::{EmpiricalCovariances, MethodScore};
 use muse_estimator::muse::flight::{FlightRecord, load_flight};
+use muse_estimator::muse::predict::MuseEstimator;
+use muse_estimator::muse::train::{ModelDir, read_json};
 use muse_estimator::vio::odometry::VioParams;
 use muse_scenarios::generate::generate;
 use muse_scenarios::suite::Suite;
@@ -173,4 +175,12 @@ pub fn rmse_ratio(scores: &[MethodScore]) -> f64 {
         / score("raw VIO + filter covariance", scores)
             .metrics
             .translation_rmse_m
+}
+
+/// A shipped model directory's estimator and the empirical-covariance
+/// baseline fitted on its training windows.
+pub fn shipped_model(dir: &str) -> (MuseEstimator, EmpiricalCovariances) {
+    let estimator = MuseEstimator::load(Path::new(dir)).unwrap_or_else(|e| panic!("{e}"));
+    let empirical = read_json(&ModelDir::new(dir).empirical()).unwrap_or_else(|e| panic!("{e}"));
+    (estimator, empirical)
 }
