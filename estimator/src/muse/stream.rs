@@ -6,7 +6,10 @@
 //! states and runs the network in plain `f32` loops over the trained
 //! weights (copied out of the burn module once; compiled for AVX2 and FMA
 //! when the CPU has them), so an update costs three tokens through the
-//! network instead of a whole window. The frame's tokens go through each
+//! network instead of a whole window. Products accumulate with `mul_add`,
+//! one instruction in the FMA build (a library call on a CPU without FMA,
+//! several times slower), and the hot paths are loops, not closures: a
+//! closure is compiled on its own, without the caller's AVX2 and FMA. The frame's tokens go through each
 //! block together: a token's projections do not depend on the tokens
 //! beside it in the same block, only its convolution and scan do, so each
 //! weight matrix is read once a frame instead of once a token. The scan
@@ -96,7 +99,7 @@ impl Dense {
             for (y, x) in ys.iter_mut().zip(&xs) {
                 let [x0, x1, x2, x3] = [x[4 * q], x[4 * q + 1], x[4 * q + 2], x[4 * q + 3]];
                 for ((((y, a), b), c), d) in y.iter_mut().zip(r0).zip(r1).zip(r2).zip(r3) {
-                    *y += x0 * a + x1 * b + x2 * c + x3 * d;
+                    *y = x3.mul_add(*d, x2.mul_add(*c, x1.mul_add(*b, x0.mul_add(*a, *y))));
                 }
             }
         }
@@ -105,7 +108,7 @@ impl Dense {
             for (y, x) in ys.iter_mut().zip(&xs) {
                 let xi = x[i];
                 for (y, w) in y.iter_mut().zip(row) {
-                    *y += xi * w;
+                    *y = xi.mul_add(*w, *y);
                 }
             }
         }
@@ -121,6 +124,14 @@ impl Dense {
             [a, b, c] => self.apply_each([a, b, c]).into(),
             _ => xs.iter().map(|x| self.apply(x)).collect(),
         }
+    }
+}
+
+/// [`gelu`] of each value (a loop, not a closure: see [`BlockWeights::step`]).
+#[inline(always)]
+fn gelu_in_place(values: &mut [f32]) {
+    for v in values {
+        *v = gelu(*v);
     }
 }
 
@@ -190,7 +201,8 @@ impl Mlp {
 
     #[inline(always)]
     fn apply(&self, x: &[f32]) -> Vec<f32> {
-        let hidden: Vec<f32> = self.hidden.apply(x).into_iter().map(gelu).collect();
+        let mut hidden = self.hidden.apply(x);
+        gelu_in_place(&mut hidden);
         self.output.apply(&hidden)
     }
 }
@@ -214,13 +226,10 @@ impl TokenEncoder {
 
     #[inline(always)]
     fn apply(&self, x: &[f32]) -> Vec<f32> {
-        let encoded: Vec<f32> = self.encode.apply(x).into_iter().map(gelu).collect();
-        let hidden: Vec<f32> = self
-            .project_hidden
-            .apply(&encoded)
-            .into_iter()
-            .map(gelu)
-            .collect();
+        let mut encoded = self.encode.apply(x);
+        gelu_in_place(&mut encoded);
+        let mut hidden = self.project_hidden.apply(&encoded);
+        gelu_in_place(&mut hidden);
         self.project_output.apply(&hidden)
     }
 }
@@ -242,12 +251,16 @@ impl Norm {
 
     #[inline(always)]
     fn apply(&self, x: &[f32]) -> Vec<f32> {
-        let mean_square = x.iter().map(|v| v * v).sum::<f32>() / x.len() as f32;
-        let scale = 1.0 / (mean_square + self.epsilon).sqrt();
-        x.iter()
-            .zip(&self.gamma)
-            .map(|(v, g)| v * scale * g)
-            .collect()
+        let mut sum_of_squares = 0.0;
+        for v in x {
+            sum_of_squares += v * v;
+        }
+        let scale = 1.0 / (sum_of_squares / x.len() as f32 + self.epsilon).sqrt();
+        let mut normed = self.gamma.clone();
+        for (n, v) in normed.iter_mut().zip(x) {
+            *n *= v * scale;
+        }
+        normed
     }
 }
 
@@ -322,7 +335,10 @@ impl BlockWeights {
     #[inline(always)]
     fn step(&self, state: &mut BlockState, tokens: &mut [Vec<f32>]) {
         let inner = self.inner;
-        let normed: Vec<Vec<f32>> = tokens.iter().map(|x| self.norm.apply(x)).collect();
+        let mut normed = Vec::with_capacity(tokens.len());
+        for x in tokens.iter() {
+            normed.push(self.norm.apply(x));
+        }
         let projected = self.in_proj.apply_all(&slices(&normed));
         // Loops rather than closures: a closure's fold can be compiled on
         // its own, without the caller's AVX2.
@@ -355,7 +371,9 @@ impl BlockWeights {
             .iter_mut()
             .zip(self.out_proj.apply_all(&slices(&gated)))
         {
-            x.iter_mut().zip(out).for_each(|(v, o)| *v += o);
+            for (v, o) in x.iter_mut().zip(out) {
+                *v += o;
+            }
         }
     }
 
@@ -371,10 +389,9 @@ impl BlockWeights {
             } else {
                 &state.conv[tap * inner..(tap + 1) * inner]
             };
-            convolved
-                .iter_mut()
-                .zip(weights.iter().zip(source))
-                .for_each(|(c, (w, v))| *c += w * v);
+            for (c, (w, v)) in convolved.iter_mut().zip(weights.iter().zip(source)) {
+                *c = w.mul_add(*v, *c);
+            }
         }
         state.conv.copy_within(inner.., 0);
         let newest = (CONV_KERNEL - 2) * inner;
@@ -394,8 +411,12 @@ impl BlockWeights {
         c: &[f32],
     ) -> Vec<f32> {
         let inner = self.inner;
-        let mut y: Vec<f32> = self.d.iter().zip(u).map(|(d, u)| d * u).collect();
-        let delta_u: Vec<f32> = delta.iter().zip(u).map(|(dt, u)| dt * u).collect();
+        let mut y = self.d.clone();
+        let mut delta_u = delta.to_vec();
+        for ((y, du), u) in y.iter_mut().zip(delta_u.iter_mut()).zip(u) {
+            *y *= u;
+            *du *= u;
+        }
         let rows = state
             .h
             .chunks_exact_mut(inner)
@@ -407,8 +428,8 @@ impl BlockWeights {
                 .zip(delta.iter().zip(&delta_u))
                 .zip(y.iter_mut())
             {
-                *h = exp_nonpositive(dt * a) * *h + b * du;
-                *y += c * *h;
+                *h = exp_nonpositive(dt * a).mul_add(*h, b * du);
+                *y = c.mul_add(*h, *y);
             }
         }
         y
@@ -524,20 +545,24 @@ fn network(stream: &mut MuseStream, inputs: &[Vec<f32>; 3]) -> (Vec<f32>, Vec<f3
 #[inline(always)]
 fn network_body(stream: &mut MuseStream, inputs: &[Vec<f32>; 3]) -> (Vec<f32>, Vec<f32>) {
     let encoders = [&stream.image, &stream.imu, &stream.odometry];
-    let tokens = encoders
-        .into_iter()
-        .zip(inputs)
-        .filter_map(|(encoder, input)| encoder.as_ref().map(|e| e.apply(input)))
-        .collect();
+    let mut tokens = Vec::with_capacity(encoders.len());
+    for (encoder, input) in encoders.into_iter().zip(inputs) {
+        if let Some(encoder) = encoder {
+            tokens.push(encoder.apply(input));
+        }
+    }
     let hidden = run_frame(&stream.blocks, &mut stream.states, tokens);
     let features = stream.final_norm.apply(&hidden);
     let mean = match &stream.mean {
         Some((decoder, skip)) => {
             let mut mean = decoder.apply(&features);
             if let Some(skip) = skip {
-                mean.iter_mut()
+                for (m, s) in mean
+                    .iter_mut()
                     .zip(skip.apply(&inputs[2][..SKIP_FEATURE_DIM]))
-                    .for_each(|(m, s)| *m += s);
+                {
+                    *m += s;
+                }
             }
             mean
         }
