@@ -29,7 +29,7 @@ use super::mamba::{CONV_KERNEL, MambaBlock};
 use super::model::{
     CovarianceBase, Decoder, Encoder, Muse, MuseConfig, Normalisation, TokenLayout,
 };
-use super::scan::kernel::{exp_nonpositive, with_best_simd};
+use super::scan::kernel::{exp_nonpositive, transpose, with_best_simd};
 use super::window::{AnchorFrame, SKIP_FEATURE_DIM, StreamInputs};
 use crate::metrics::uncertainty::Gaussian6;
 use burn::module::Param;
@@ -292,7 +292,7 @@ impl BlockWeights {
             conv_bias: param_values(&block.conv_bias),
             x_proj: Dense::of(&block.x_proj),
             dt_proj: Dense::of(&block.dt_proj),
-            a: state_major(&param_values(&block.a_log), block.state)
+            a: transpose(&param_values(&block.a_log), block.state)
                 .into_iter()
                 .map(|v| -v.exp())
                 .collect(),
@@ -303,14 +303,6 @@ impl BlockWeights {
             state: block.state,
         }
     }
-}
-
-/// A `[inner][state]` matrix as `[state][inner]`.
-fn state_major(channel_major: &[f32], state: usize) -> Vec<f32> {
-    let inner = channel_major.len() / state;
-    (0..state * inner)
-        .map(|k| channel_major[(k % inner) * state + k / inner])
-        .collect()
 }
 
 /// One block's recurrent state.

@@ -177,17 +177,6 @@ fn lane_sum(len: usize, mut values: impl FnMut(usize) -> f32) -> f32 {
     lanes.iter().sum::<f32>() + tail
 }
 
-/// One step of the recurrence for one channel: updates its `h` in place.
-#[inline(always)]
-fn advance_channel(h: &mut [f32], a: &[f32], b: &[f32], delta: f32, u: f32) {
-    let state = h.len();
-    let (a, b) = (&a[..state], &b[..state]);
-    for n in 0..state {
-        let decay = exp_nonpositive(delta * a[n]);
-        h[n] = decay * h[n] + delta * b[n] * u;
-    }
-}
-
 /// Runs `$body` compiled for AVX2 and FMA when the CPU has them (checked at
 /// run time, so one binary runs on any x86-64), else for the baseline
 /// target: the vectorised loops are 8 wide instead of 4. `$body` must be
@@ -228,9 +217,7 @@ fn scan_element_body(inputs: &ScanInputs, batch: usize, y: &mut [f32]) {
         ..
     } = inputs.shape;
     let (u, delta, b, c) = inputs.element(batch);
-    let a_by_state: Vec<f32> = (0..state * channels)
-        .map(|k| inputs.a[(k % channels) * state + k / channels])
-        .collect();
+    let a_by_state = transpose(inputs.a, state);
     let mut h = vec![0.0f32; state * channels];
     let mut delta_u = vec![0.0f32; channels];
     for t in 0..length {
@@ -260,11 +247,20 @@ fn scan_element_body(inputs: &ScanInputs, batch: usize, y: &mut [f32]) {
     }
 }
 
+/// The transpose of a row-major matrix of `columns` columns: `A`
+/// `[channels][state]` to state-major `[state][channels]`, and back.
+pub(crate) fn transpose(matrix: &[f32], columns: usize) -> Vec<f32> {
+    let rows = matrix.len() / columns;
+    (0..rows * columns)
+        .map(|k| matrix[(k % rows) * columns + k / rows])
+        .collect()
+}
+
 /// Every state of one batch element after its step, `history` `[length]
-/// [channels][state]`: what the backward recomputes, in the per-channel
-/// layout its loops read.
+/// [state][channels]` (state-major, as the forward keeps it): what the
+/// backward recomputes. `a_by_state` is `A` state-major.
 #[inline(always)]
-fn element_states(inputs: &ScanInputs, batch: usize, history: &mut [f32]) {
+fn element_states(inputs: &ScanInputs, batch: usize, a_by_state: &[f32], history: &mut [f32]) {
     let ScanShape {
         length,
         channels,
@@ -273,6 +269,7 @@ fn element_states(inputs: &ScanInputs, batch: usize, history: &mut [f32]) {
     } = inputs.shape;
     let (u, delta, b, _) = inputs.element(batch);
     let step = channels * state;
+    let mut delta_u = vec![0.0f32; channels];
     for t in 0..length {
         let (done, rest) = history.split_at_mut(t * step);
         let current = &mut rest[..step];
@@ -280,11 +277,17 @@ fn element_states(inputs: &ScanInputs, batch: usize, history: &mut [f32]) {
             0 => current.fill(0.0),
             _ => current.copy_from_slice(&done[(t - 1) * step..]),
         }
-        let b_t = &b[t * state..(t + 1) * state];
-        for (channel, h_channel) in current.chunks_exact_mut(state).enumerate() {
-            let at = t * channels + channel;
-            let a_channel = &inputs.a[channel * state..(channel + 1) * state];
-            advance_channel(h_channel, a_channel, b_t, delta[at], u[at]);
+        let row = t * channels..(t + 1) * channels;
+        let (u_t, delta_t) = (&u[row.clone()], &delta[row]);
+        for ((du, dt), x) in delta_u.iter_mut().zip(delta_t).zip(u_t) {
+            *du = dt * x;
+        }
+        for (n, h_n) in current.chunks_exact_mut(channels).enumerate() {
+            let b_n = b[t * state + n];
+            let a_n = &a_by_state[n * channels..(n + 1) * channels];
+            for (((h, a), dt), du) in h_n.iter_mut().zip(a_n).zip(delta_t).zip(&delta_u) {
+                *h = exp_nonpositive(dt * a) * *h + du * b_n;
+            }
         }
     }
 }
@@ -328,6 +331,11 @@ fn backward_element(
     with_best_simd!(backward_element_avx2, backward_element_body, (inputs: &ScanInputs, batch: usize, grad_y: &[f32], grads: ElementGradients) -> (Vec<f32>, Vec<f32>))
 }
 
+/// State-major, as the forward: at each step, backwards, the loops over
+/// the state run outermost and the inner loops over the channels (256 in
+/// the paper's model) vectorise fully; `dL/d delta` and `dL/d u` of each
+/// channel accumulate over the states in vectors, and only `dB` and `dC`
+/// (shared by the channels) are sums across them, two a state and step.
 #[inline(always)]
 fn backward_element_body(
     inputs: &ScanInputs,
@@ -342,106 +350,73 @@ fn backward_element_body(
         ..
     } = inputs.shape;
     let (u, delta, b, c) = inputs.element(batch);
-    let mut history = vec![0.0f32; length * channels * state];
-    element_states(inputs, batch, &mut history);
+    let a_by_state = transpose(inputs.a, state);
+    let step = channels * state;
+    let mut history = vec![0.0f32; length * step];
+    element_states(inputs, batch, &a_by_state, &mut history);
 
-    let mut grad_a = vec![0.0f32; channels * state];
+    let mut grad_a = vec![0.0f32; step];
     let mut grad_d = vec![0.0f32; channels];
-    // d loss / d h[t, d, n], carried backwards through the decay.
-    let mut grad_h = vec![0.0f32; channels * state];
-    let zeros = vec![0.0f32; channels * state];
-    let mut carried = vec![0.0f32; state];
-    let mut decays = vec![0.0f32; state];
+    // d loss / d h[t, n, d], carried backwards through the decay.
+    let mut grad_h = vec![0.0f32; step];
+    let zeros = vec![0.0f32; step];
+    let mut grad_delta_t = vec![0.0f32; channels];
+    let mut grad_u_t = vec![0.0f32; channels];
+    let mut delta_u = vec![0.0f32; channels];
+    let mut b_terms = vec![0.0f32; channels];
     for t in (0..length).rev() {
-        let states = &history[t * channels * state..(t + 1) * channels * state];
+        let states = &history[t * step..(t + 1) * step];
         let previous = if t > 0 {
-            &history[(t - 1) * channels * state..t * channels * state]
+            &history[(t - 1) * step..t * step]
         } else {
             &zeros[..]
         };
-        let b_t = &b[t * state..(t + 1) * state];
-        let c_t = &c[t * state..(t + 1) * state];
-        let grad_b_t = &mut grads.b[t * state..(t + 1) * state];
-        let grad_c_t = &mut grads.c[t * state..(t + 1) * state];
-        for (channel, grad_d_channel) in grad_d.iter_mut().enumerate() {
-            let at = t * channels + channel;
-            let (gy, x, dt) = (grad_y[at], u[at], delta[at]);
-            *grad_d_channel += gy * x;
-            let span = channel * state..(channel + 1) * state;
-            let (grad_delta, grad_u) = backward_channel(
-                [gy, dt, x],
-                [
-                    &inputs.a[span.clone()],
-                    &states[span.clone()],
-                    &previous[span.clone()],
-                    b_t,
-                    c_t,
-                ],
-                &mut grad_a[span.clone()],
-                &mut grad_h[span],
-                grad_b_t,
-                grad_c_t,
-                &mut carried,
-                &mut decays,
+        let row = t * channels..(t + 1) * channels;
+        let (gy, x, dt) = (&grad_y[row.clone()], &u[row.clone()], &delta[row.clone()]);
+        for (((grad_d, du), gy), (x, dt)) in grad_d
+            .iter_mut()
+            .zip(delta_u.iter_mut())
+            .zip(gy)
+            .zip(x.iter().zip(dt))
+        {
+            *grad_d += gy * x;
+            *du = dt * x;
+        }
+        grad_delta_t.fill(0.0);
+        grad_u_t.fill(0.0);
+        for n in 0..state {
+            let span = n * channels..(n + 1) * channels;
+            let (b_n, c_n) = (b[t * state + n], c[t * state + n]);
+            let (h, h_previous, a_n) = (
+                &states[span.clone()],
+                &previous[span.clone()],
+                &a_by_state[span.clone()],
             );
-            grads.delta[at] = grad_delta;
-            grads.u[at] = grad_u + gy * inputs.d[channel];
+            let (grad_a_n, grad_h_n) = (&mut grad_a[span.clone()], &mut grad_h[span]);
+            grads.c[t * state + n] = lane_sum(channels, |d| gy[d] * h[d]);
+            for d in 0..channels {
+                // dL/dh[t, n, d]: from later steps and from y[t, d].
+                let g = grad_h_n[d] + gy[d] * c_n;
+                let decay = exp_nonpositive(dt[d] * a_n[d]);
+                let decayed = h_previous[d] * decay;
+                grad_a_n[d] += g * decayed * dt[d];
+                grad_h_n[d] = g * decay;
+                grad_delta_t[d] += g * (decayed * a_n[d] + b_n * x[d]);
+                grad_u_t[d] += g * b_n;
+                b_terms[d] = g * delta_u[d];
+            }
+            grads.b[t * state + n] = lane_sum(channels, |d| b_terms[d]);
+        }
+        grads.delta[row.clone()].copy_from_slice(&grad_delta_t);
+        for ((grad_u, (sum, gy)), (dt, d)) in grads.u[row]
+            .iter_mut()
+            .zip(grad_u_t.iter().zip(gy))
+            .zip(dt.iter().zip(inputs.d))
+        {
+            *grad_u = dt * sum + gy * d;
         }
     }
-    (grad_a, grad_d)
-}
-
-/// The backward of one channel at one step: accumulates `dA`, `dB`, `dC`,
-/// carries `dL/dh` one step back, and returns `(dL/d delta, dL/d u)`
-/// without the skip term. `[gy, dt, x]` are `dL/dy`, `delta` and `u` of the
-/// step; `[a, h, h_previous, b, c]` the channel's `A` row, its state after
-/// and before the step, and the step's `B`, `C`. `carried` and `decays` are
-/// scratch of `state` floats.
-///
-/// Every slice is a separate argument so that the compiler knows they do
-/// not overlap and vectorises the state loop.
-#[allow(clippy::too_many_arguments)]
-#[inline(always)]
-fn backward_channel(
-    [gy, dt, x]: [f32; 3],
-    [a, h, h_previous, b, c]: [&[f32]; 5],
-    grad_a: &mut [f32],
-    grad_h: &mut [f32],
-    grad_b: &mut [f32],
-    grad_c: &mut [f32],
-    carried: &mut [f32],
-    decays: &mut [f32],
-) -> (f32, f32) {
-    let state = grad_h.len();
-    let (a, h, h_previous, b, c) = (
-        &a[..state],
-        &h[..state],
-        &h_previous[..state],
-        &b[..state],
-        &c[..state],
-    );
-    let (grad_a, grad_b, grad_c) = (
-        &mut grad_a[..state],
-        &mut grad_b[..state],
-        &mut grad_c[..state],
-    );
-    let (carried, decays) = (&mut carried[..state], &mut decays[..state]);
-    for n in 0..state {
-        grad_c[n] += gy * h[n];
-        // dL/dh[t, n]: from later steps and from y[t].
-        let g = grad_h[n] + gy * c[n];
-        let decay = exp_nonpositive(dt * a[n]);
-        carried[n] = g;
-        decays[n] = decay;
-        grad_a[n] += g * h_previous[n] * decay * dt;
-        grad_b[n] += g * dt * x;
-        grad_h[n] = g * decay;
-    }
-    let grad_delta = lane_sum(state, |n| {
-        carried[n] * (h_previous[n] * decays[n] * a[n] + b[n] * x)
-    });
-    let grad_u = dt * lane_sum(state, |n| carried[n] * b[n]);
-    (grad_delta, grad_u)
+    (transpose(&grad_a, channels), grad_d)
 }
 
 /// Gradients of a loss with respect to every input, given `grad_y` =
