@@ -4,7 +4,8 @@
 //! One mixer: `in_proj` splits into `x` and the gate `z`; `x` goes through a
 //! depthwise causal conv1d (kernel 4) and SiLU, then `x_proj` gives the
 //! step-size rank vector and the per-step `B`, `C`; `delta =
-//! softplus(dt_proj(.))`; the selective scan runs with `A = -exp(A_log)`
+//! softplus(dt_proj(.))` (the softplus inside the scan's kernel, as in
+//! Mamba's); the selective scan runs with `A = -exp(A_log)`
 //! and skip `D`; its output is gated by `SiLU(z)` and projected back by
 //! `out_proj`. A block is pre-norm with a residual: `x + mixer(RMSNorm(x))`;
 //! the stack ends with an RMSNorm.
@@ -14,7 +15,7 @@
 
 use burn::module::{Module, Param};
 use burn::nn::{Linear, LinearConfig, RmsNorm, RmsNormConfig};
-use burn::tensor::activation::{silu, softplus};
+use burn::tensor::activation::silu;
 use burn::tensor::{Device, Distribution, Int, Tensor, s};
 use serde::{Deserialize, Serialize};
 
@@ -183,7 +184,8 @@ impl MambaBlock {
         let dt = parameters.clone().slice(s![.., .., 0..rank]);
         let b = parameters.clone().slice(s![.., .., rank..rank + state]);
         let c = parameters.slice(s![.., .., rank + state..rank + 2 * state]);
-        let delta = softplus(self.dt_proj.forward(dt), 1.0);
+        // The scan steps by softplus(delta) (it takes the softplus itself).
+        let delta = self.dt_proj.forward(dt);
         let a = self.a_log.val().exp().neg();
         let y = selective_scan(x, delta, a, b, c, self.d.val());
         self.out_proj.forward(y * silu(z))
@@ -214,6 +216,7 @@ impl Mamba {
 mod tests {
     use super::*;
     use burn::tensor::TensorData;
+    use burn::tensor::activation::softplus;
 
     fn values(t: Tensor<3>) -> Vec<f32> {
         t.into_data().try_to_vec::<f32>().expect("f32")

@@ -29,7 +29,7 @@ use super::mamba::{CONV_KERNEL, MambaBlock};
 use super::model::{
     CovarianceBase, Decoder, Encoder, Muse, MuseConfig, Normalisation, TokenLayout,
 };
-use super::scan::kernel::{exp_nonpositive, transpose, with_best_simd};
+use super::scan::kernel::{exp_nonpositive, sigmoid, softplus, transpose, with_best_simd};
 use super::window::{AnchorFrame, SKIP_FEATURE_DIM, StreamInputs};
 use crate::metrics::uncertainty::Gaussian6;
 use burn::module::Param;
@@ -152,36 +152,9 @@ fn erf(x: f32) -> f32 {
     magnitude.copysign(x)
 }
 
-/// `1 / (1 + exp(-x))` from `exp(-|x|)`, which never overflows.
-#[inline(always)]
-fn sigmoid(x: f32) -> f32 {
-    let e = exp_nonpositive(-x.abs());
-    let positive = 1.0 / (1.0 + e);
-    if x >= 0.0 { positive } else { e * positive }
-}
-
 #[inline(always)]
 fn silu(x: f32) -> f32 {
     x * sigmoid(x)
-}
-
-/// `ln(1 + e)` for `e` in `[0, 1]`, as `2 atanh(s)` with `s = e / (2 + e)`
-/// in `[0, 1/3]`: the odd series to `s^13` is off by under 1e-8.
-#[inline(always)]
-fn ln_1p_unit(e: f32) -> f32 {
-    let s = e / (2.0 + e);
-    let s2 = s * s;
-    let series = 1.0
-        + s2 * (1.0 / 3.0
-            + s2 * (1.0 / 5.0
-                + s2 * (1.0 / 7.0 + s2 * (1.0 / 9.0 + s2 * (1.0 / 11.0 + s2 / 13.0)))));
-    2.0 * s * series
-}
-
-/// `ln(1 + exp(x))`, as `max(x, 0) + ln(1 + exp(-|x|))`.
-#[inline(always)]
-fn softplus(x: f32) -> f32 {
-    x.max(0.0) + ln_1p_unit(exp_nonpositive(-x.abs()))
 }
 
 /// `Linear -> GELU -> Linear`.

@@ -6,10 +6,16 @@
 //! `A`, Euler on `B`):
 //!
 //! ```text
-//! dA[t,n]   = exp(delta[t,d] * A[d,n])
-//! h[t,d,n]  = dA[t,n] * h[t-1,d,n] + delta[t,d] * B[t,n] * u[t,d],  h[-1] = 0
+//! dt[t,d]   = softplus(delta[t,d])
+//! dA[t,n]   = exp(dt[t,d] * A[d,n])
+//! h[t,d,n]  = dA[t,n] * h[t-1,d,n] + dt[t,d] * B[t,n] * u[t,d],  h[-1] = 0
 //! y[t,d]    = sum_n C[t,n] * h[t,d,n] + D[d] * u[t,d]
 //! ```
+//!
+//! `delta` is the raw step (`dt_proj`'s output, its bias included) and the
+//! kernel takes its softplus, as Mamba's kernel does with
+//! `delta_softplus = True`: vectorised here, where burn's softplus and its
+//! backward were three libm calls an element.
 //!
 //! Layout (row-major, `f32`): `u`, `delta`, `y`: `[batch, length, channels]`;
 //! `a`: `[channels, state]`; `b`, `c`: `[batch, length, state]` (shared by
@@ -59,7 +65,7 @@ pub struct ScanInputs<'a> {
     pub shape: ScanShape,
     /// Input sequence `u`.
     pub u: &'a [f32],
-    /// Step sizes `delta` (after softplus; positive).
+    /// Raw step sizes `delta`: the kernel steps by `softplus(delta)`.
     pub delta: &'a [f32],
     /// State matrix `A` (negative for a stable scan).
     pub a: &'a [f32],
@@ -158,6 +164,33 @@ pub(crate) fn exp_nonpositive(x: f32) -> f32 {
     p * two_to_k
 }
 
+/// `1 / (1 + exp(-x))` from `exp(-|x|)`, which never overflows.
+#[inline(always)]
+pub(crate) fn sigmoid(x: f32) -> f32 {
+    let e = exp_nonpositive(-x.abs());
+    let positive = 1.0 / (1.0 + e);
+    if x >= 0.0 { positive } else { e * positive }
+}
+
+/// `ln(1 + e)` for `e` in `[0, 1]`, as `2 atanh(s)` with `s = e / (2 + e)`
+/// in `[0, 1/3]`: the odd series to `s^13` is off by under 1e-8.
+#[inline(always)]
+fn ln_1p_unit(e: f32) -> f32 {
+    let s = e / (2.0 + e);
+    let s2 = s * s;
+    let series = 1.0
+        + s2 * (1.0 / 3.0
+            + s2 * (1.0 / 5.0
+                + s2 * (1.0 / 7.0 + s2 * (1.0 / 9.0 + s2 * (1.0 / 11.0 + s2 / 13.0)))));
+    2.0 * s * series
+}
+
+/// `ln(1 + exp(x))`, as `max(x, 0) + ln(1 + exp(-|x|))`.
+#[inline(always)]
+pub(crate) fn softplus(x: f32) -> f32 {
+    x.max(0.0) + ln_1p_unit(exp_nonpositive(-x.abs()))
+}
+
 /// Lanes of the partial sums over the state: sums are kept per lane and
 /// added at the end, so that the compiler can vectorise them (it may not
 /// reorder a single f32 sum).
@@ -219,13 +252,12 @@ fn scan_element_body(inputs: &ScanInputs, batch: usize, y: &mut [f32]) {
     let (u, delta, b, c) = inputs.element(batch);
     let a_by_state = transpose(inputs.a, state);
     let mut h = vec![0.0f32; state * channels];
+    let mut delta_t = vec![0.0f32; channels];
     let mut delta_u = vec![0.0f32; channels];
     for t in 0..length {
         let row = t * channels..(t + 1) * channels;
-        let (u_t, delta_t, y_t) = (&u[row.clone()], &delta[row.clone()], &mut y[row]);
-        for ((du, dt), x) in delta_u.iter_mut().zip(delta_t).zip(u_t) {
-            *du = dt * x;
-        }
+        let (u_t, y_t) = (&u[row.clone()], &mut y[row.clone()]);
+        steps(&delta[row], u_t, &mut delta_t, &mut delta_u);
         for ((out, d), x) in y_t.iter_mut().zip(inputs.d).zip(u_t) {
             *out = d * x;
         }
@@ -236,7 +268,7 @@ fn scan_element_body(inputs: &ScanInputs, batch: usize, y: &mut [f32]) {
             for ((((h, a), dt), du), out) in h_n
                 .iter_mut()
                 .zip(a_n)
-                .zip(delta_t)
+                .zip(&delta_t)
                 .zip(&delta_u)
                 .zip(y_t.iter_mut())
             {
@@ -256,6 +288,16 @@ pub(crate) fn transpose(matrix: &[f32], columns: usize) -> Vec<f32> {
         .collect()
 }
 
+/// One step's `dt = softplus(delta)` and `dt * u` over the channels, from
+/// its raw `delta` and `u`.
+#[inline(always)]
+fn steps(delta: &[f32], u: &[f32], dt: &mut [f32], dt_u: &mut [f32]) {
+    for (((dt, du), raw), x) in dt.iter_mut().zip(dt_u.iter_mut()).zip(delta).zip(u) {
+        *dt = softplus(*raw);
+        *du = *dt * x;
+    }
+}
+
 /// Every state of one batch element after its step, `history` `[length]
 /// [state][channels]` (state-major, as the forward keeps it): what the
 /// backward recomputes. `a_by_state` is `A` state-major.
@@ -269,6 +311,7 @@ fn element_states(inputs: &ScanInputs, batch: usize, a_by_state: &[f32], history
     } = inputs.shape;
     let (u, delta, b, _) = inputs.element(batch);
     let step = channels * state;
+    let mut delta_t = vec![0.0f32; channels];
     let mut delta_u = vec![0.0f32; channels];
     for t in 0..length {
         let (done, rest) = history.split_at_mut(t * step);
@@ -278,14 +321,11 @@ fn element_states(inputs: &ScanInputs, batch: usize, a_by_state: &[f32], history
             _ => current.copy_from_slice(&done[(t - 1) * step..]),
         }
         let row = t * channels..(t + 1) * channels;
-        let (u_t, delta_t) = (&u[row.clone()], &delta[row]);
-        for ((du, dt), x) in delta_u.iter_mut().zip(delta_t).zip(u_t) {
-            *du = dt * x;
-        }
+        steps(&delta[row.clone()], &u[row], &mut delta_t, &mut delta_u);
         for (n, h_n) in current.chunks_exact_mut(channels).enumerate() {
             let b_n = b[t * state + n];
             let a_n = &a_by_state[n * channels..(n + 1) * channels];
-            for (((h, a), dt), du) in h_n.iter_mut().zip(a_n).zip(delta_t).zip(&delta_u) {
+            for (((h, a), dt), du) in h_n.iter_mut().zip(a_n).zip(&delta_t).zip(&delta_u) {
                 *h = exp_nonpositive(dt * a) * *h + du * b_n;
             }
         }
@@ -362,6 +402,7 @@ fn backward_element_body(
     let zeros = vec![0.0f32; step];
     let mut grad_delta_t = vec![0.0f32; channels];
     let mut grad_u_t = vec![0.0f32; channels];
+    let mut dt = vec![0.0f32; channels];
     let mut delta_u = vec![0.0f32; channels];
     let mut b_terms = vec![0.0f32; channels];
     for t in (0..length).rev() {
@@ -372,15 +413,10 @@ fn backward_element_body(
             &zeros[..]
         };
         let row = t * channels..(t + 1) * channels;
-        let (gy, x, dt) = (&grad_y[row.clone()], &u[row.clone()], &delta[row.clone()]);
-        for (((grad_d, du), gy), (x, dt)) in grad_d
-            .iter_mut()
-            .zip(delta_u.iter_mut())
-            .zip(gy)
-            .zip(x.iter().zip(dt))
-        {
+        let (gy, x, raw) = (&grad_y[row.clone()], &u[row.clone()], &delta[row.clone()]);
+        steps(raw, x, &mut dt, &mut delta_u);
+        for ((grad_d, gy), x) in grad_d.iter_mut().zip(gy).zip(x) {
             *grad_d += gy * x;
-            *du = dt * x;
         }
         grad_delta_t.fill(0.0);
         grad_u_t.fill(0.0);
@@ -407,7 +443,14 @@ fn backward_element_body(
             }
             grads.b[t * state + n] = lane_sum(channels, |d| b_terms[d]);
         }
-        grads.delta[row.clone()].copy_from_slice(&grad_delta_t);
+        // d softplus(delta) / d delta = sigmoid(delta).
+        for ((grad_delta, sum), raw) in grads.delta[row.clone()]
+            .iter_mut()
+            .zip(&grad_delta_t)
+            .zip(raw)
+        {
+            *grad_delta = sum * sigmoid(*raw);
+        }
         for ((grad_u, (sum, gy)), (dt, d)) in grads.u[row]
             .iter_mut()
             .zip(grad_u_t.iter().zip(gy))
@@ -504,7 +547,8 @@ pub fn selective_scan_reference(inputs: &ScanInputs) -> Vec<f64> {
             let mut h = vec![0.0f64; state];
             for t in 0..length {
                 let at = (bi * length + t) * channels + di;
-                let (x, dt) = (f64::from(inputs.u[at]), f64::from(inputs.delta[at]));
+                let (x, raw) = (f64::from(inputs.u[at]), f64::from(inputs.delta[at]));
+                let dt = raw.max(0.0) + (-raw.abs()).exp().ln_1p();
                 let mut out = f64::from(inputs.d[di]) * x;
                 for (n, h_n) in h.iter_mut().enumerate() {
                     let bc = (bi * length + t) * state + n;

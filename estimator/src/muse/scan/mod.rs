@@ -32,7 +32,8 @@ use kernel::{ScanInputs, ScanShape};
 pub struct ScanTensors<B: Backend> {
     /// `u`, `[batch, length, channels]`.
     pub u: FloatTensor<B>,
-    /// `delta`, `[batch, length, channels]`.
+    /// Raw `delta`, `[batch, length, channels]`: the scan steps by its
+    /// softplus.
     pub delta: FloatTensor<B>,
     /// `A`, `[channels, state]`.
     pub a: FloatTensor<B>,
@@ -260,7 +261,8 @@ impl<B: Backend + SelectiveScanBackend, C: CheckpointStrategy> SelectiveScanBack
     }
 }
 
-/// The selective scan on tensors: `u`, `delta`: `[batch, length, channels]`,
+/// The selective scan on tensors, stepping by `softplus(delta)` ([`kernel`]):
+/// `u`, `delta`: `[batch, length, channels]`,
 /// `a`: `[channels, state]`, `b`, `c`: `[batch, length, state]`, `d`:
 /// `[channels]`; returns `y`, `[batch, length, channels]`. Differentiable in
 /// every input when the tensors are on an autodiff device.

@@ -1,6 +1,7 @@
 //! The scan kernel against a closed form, a plain `f64` reference, and burn
 //! autodiff of the same recurrence written with tensor ops.
 
+use burn::tensor::activation::softplus;
 use burn::tensor::{Device, Tensor, TensorData, s};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -9,7 +10,8 @@ use super::kernel::{
     ScanInputs, ScanShape, selective_scan, selective_scan_backward, selective_scan_reference,
 };
 
-/// Random scan inputs in Mamba's ranges: `delta` in (1e-3, 0.5), `A` in
+/// Random scan inputs in Mamba's ranges: raw `delta` in (-7, 0) (steps
+/// `softplus(delta)` from 9e-4 to 0.69), `A` in
 /// (-8, -0.5) (`-exp(A_log)` with `A_log = log(1..16)`), `B`, `C`, `u`, `D`
 /// roughly unit.
 struct RandomScan {
@@ -24,7 +26,7 @@ impl RandomScan {
             (0..len).map(|_| rng.random_range(low..high)).collect()
         };
         let u = draw(shape.sequence_len(), -1.0, 1.0);
-        let delta = draw(shape.sequence_len(), 1e-3, 0.5);
+        let delta = draw(shape.sequence_len(), -7.0, 0.0);
         let a = draw(shape.state_matrix_len(), -8.0, -0.5);
         let b = draw(shape.input_matrix_len(), -1.0, 1.0);
         let c = draw(shape.input_matrix_len(), -1.0, 1.0);
@@ -58,9 +60,11 @@ const SHAPE: ScanShape = ScanShape {
 
 #[test]
 fn constant_single_state_scan_matches_its_closed_form() {
-    // N = 1, constant delta, A, B, u: h_t = a h_{t-1} + k with a = exp(delta A),
-    // k = delta B u, so h_t = k (1 - a^(t+1)) / (1 - a); y_t = C h_t + D u.
-    let (length, delta, a, b, c, d, u) = (50, 0.1f32, -2.0f32, 0.7f32, 1.3f32, 0.4f32, 0.9f32);
+    // N = 1, constant delta, A, B, u: h_t = a h_{t-1} + k with a = exp(dt A),
+    // k = dt B u, dt = softplus(delta) = 0.1, so h_t = k (1 - a^(t+1)) /
+    // (1 - a); y_t = C h_t + D u.
+    let (length, a, b, c, d, u) = (50, -2.0f32, 0.7f32, 1.3f32, 0.4f32, 0.9f32);
+    let delta = 0.1f64.exp_m1().ln() as f32;
     let shape = ScanShape {
         batch: 1,
         length,
@@ -83,8 +87,9 @@ fn constant_single_state_scan_matches_its_closed_form() {
         d: &[d],
     };
     let y = selective_scan(&inputs);
-    let decay = (f64::from(delta) * f64::from(a)).exp();
-    let gain = f64::from(delta) * f64::from(b) * f64::from(u);
+    let dt = f64::from(delta).exp().ln_1p();
+    let decay = (dt * f64::from(a)).exp();
+    let gain = dt * f64::from(b) * f64::from(u);
     for (t, &y_t) in y.iter().enumerate() {
         let h = gain * (1.0 - decay.powi(t as i32 + 1)) / (1.0 - decay);
         let expected = f64::from(c) * h + f64::from(d) * f64::from(u);
@@ -148,8 +153,9 @@ fn changing_a_later_input_leaves_earlier_outputs_unchanged() {
     }
 }
 
-/// The scan with burn tensor ops, one time step at a time: slow, but burn's
-/// autodiff differentiates it without any hand-written derivative.
+/// The scan with burn tensor ops (burn's softplus on `delta`), one time
+/// step at a time: slow, but burn's autodiff differentiates it without any
+/// hand-written derivative.
 fn tensor_op_scan(
     u: Tensor<3>,
     delta: Tensor<3>,
@@ -161,6 +167,7 @@ fn tensor_op_scan(
     let [batch, length, channels] = u.dims();
     let state = a.dims()[1];
     let a = a.unsqueeze_dim::<3>(0);
+    let delta = softplus(delta, 1.0);
     let mut h = Tensor::<3>::zeros([batch, channels, state], &u.device());
     let mut outputs = Vec::with_capacity(length);
     for t in 0..length {
