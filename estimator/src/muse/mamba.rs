@@ -6,8 +6,8 @@
 //! step-size rank vector and the per-step `B`, `C`; `delta =
 //! softplus(dt_proj(.))` (the softplus inside the scan's kernel, as in
 //! Mamba's); the selective scan runs with `A = -exp(A_log)`
-//! and skip `D`; its output is gated by `SiLU(z)` and projected back by
-//! `out_proj`. A block is pre-norm with a residual: `x + mixer(RMSNorm(x))`;
+//! and skip `D`; its output is gated by `SiLU(z)` (also in the kernel) and
+//! projected back by `out_proj`. A block is pre-norm with a residual: `x + mixer(RMSNorm(x))`;
 //! the stack ends with an RMSNorm.
 //!
 //! Tensors are `[batch, length, width]`; the scan is causal, so an output at
@@ -187,8 +187,8 @@ impl MambaBlock {
         // The scan steps by softplus(delta) (it takes the softplus itself).
         let delta = self.dt_proj.forward(dt);
         let a = self.a_log.val().exp().neg();
-        let y = selective_scan(x, delta, a, b, c, self.d.val());
-        self.out_proj.forward(y * silu(z))
+        let y = selective_scan(x, delta, a, b, c, self.d.val(), z);
+        self.out_proj.forward(y)
     }
 
     /// `x + mixer(RMSNorm(x))`.

@@ -9,15 +9,17 @@
 //! dt[t,d]   = softplus(delta[t,d])
 //! dA[t,n]   = exp(dt[t,d] * A[d,n])
 //! h[t,d,n]  = dA[t,n] * h[t-1,d,n] + dt[t,d] * B[t,n] * u[t,d],  h[-1] = 0
-//! y[t,d]    = sum_n C[t,n] * h[t,d,n] + D[d] * u[t,d]
+//! s[t,d]    = sum_n C[t,n] * h[t,d,n] + D[d] * u[t,d]
+//! y[t,d]    = s[t,d] * SiLU(z[t,d])
 //! ```
 //!
 //! `delta` is the raw step (`dt_proj`'s output, its bias included) and the
-//! kernel takes its softplus, as Mamba's kernel does with
-//! `delta_softplus = True`: vectorised here, where burn's softplus and its
-//! backward were three libm calls an element.
+//! kernel takes its softplus and gates its output by `SiLU(z)`, as Mamba's
+//! kernel does with `delta_softplus = True` and `z`: vectorised here, where
+//! burn's softplus, SiLU and their backwards were libm calls an element and
+//! the gate two more tensors.
 //!
-//! Layout (row-major, `f32`): `u`, `delta`, `y`: `[batch, length, channels]`;
+//! Layout (row-major, `f32`): `u`, `delta`, `z`, `y`: `[batch, length, channels]`;
 //! `a`: `[channels, state]`; `b`, `c`: `[batch, length, state]` (shared by
 //! all channels, as in Mamba); `d`: `[channels]`.
 //!
@@ -75,6 +77,8 @@ pub struct ScanInputs<'a> {
     pub c: &'a [f32],
     /// Skip gain `D` per channel.
     pub d: &'a [f32],
+    /// Gate `z`: the output is multiplied by `SiLU(z)`.
+    pub z: &'a [f32],
 }
 
 /// Gradients of a scalar loss with respect to each scan input, in the
@@ -93,6 +97,17 @@ pub struct ScanGradients {
     pub c: Vec<f32>,
     /// d loss / d D.
     pub d: Vec<f32>,
+    /// d loss / d z.
+    pub z: Vec<f32>,
+}
+
+/// One batch element's slices of the per-element inputs.
+struct ElementInputs<'a> {
+    u: &'a [f32],
+    delta: &'a [f32],
+    b: &'a [f32],
+    c: &'a [f32],
+    z: &'a [f32],
 }
 
 impl ScanInputs<'_> {
@@ -107,6 +122,7 @@ impl ScanInputs<'_> {
             ("b", self.b.len(), shape.input_matrix_len()),
             ("c", self.c.len(), shape.input_matrix_len()),
             ("d", self.d.len(), shape.channels),
+            ("z", self.z.len(), shape.sequence_len()),
         ];
         for (name, actual, expected) in lengths {
             assert_eq!(
@@ -116,8 +132,8 @@ impl ScanInputs<'_> {
         }
     }
 
-    /// Slices of batch element `batch`: `(u, delta, b, c)`.
-    fn element(&self, batch: usize) -> (&[f32], &[f32], &[f32], &[f32]) {
+    /// The slices of batch element `batch`.
+    fn element(&self, batch: usize) -> ElementInputs<'_> {
         let ScanShape {
             length,
             channels,
@@ -126,12 +142,13 @@ impl ScanInputs<'_> {
         } = self.shape;
         let sequence = batch * length * channels..(batch + 1) * length * channels;
         let matrix = batch * length * state..(batch + 1) * length * state;
-        (
-            &self.u[sequence.clone()],
-            &self.delta[sequence],
-            &self.b[matrix.clone()],
-            &self.c[matrix],
-        )
+        ElementInputs {
+            u: &self.u[sequence.clone()],
+            delta: &self.delta[sequence.clone()],
+            b: &self.b[matrix.clone()],
+            c: &self.c[matrix],
+            z: &self.z[sequence],
+        }
     }
 }
 
@@ -249,7 +266,7 @@ fn scan_element_body(inputs: &ScanInputs, batch: usize, y: &mut [f32]) {
         state,
         ..
     } = inputs.shape;
-    let (u, delta, b, c) = inputs.element(batch);
+    let ElementInputs { u, delta, b, c, z } = inputs.element(batch);
     let a_by_state = transpose(inputs.a, state);
     let mut h = vec![0.0f32; state * channels];
     let mut delta_t = vec![0.0f32; channels];
@@ -257,7 +274,7 @@ fn scan_element_body(inputs: &ScanInputs, batch: usize, y: &mut [f32]) {
     for t in 0..length {
         let row = t * channels..(t + 1) * channels;
         let (u_t, y_t) = (&u[row.clone()], &mut y[row.clone()]);
-        steps(&delta[row], u_t, &mut delta_t, &mut delta_u);
+        steps(&delta[row.clone()], u_t, &mut delta_t, &mut delta_u);
         for ((out, d), x) in y_t.iter_mut().zip(inputs.d).zip(u_t) {
             *out = d * x;
         }
@@ -275,6 +292,9 @@ fn scan_element_body(inputs: &ScanInputs, batch: usize, y: &mut [f32]) {
                 *h = exp_nonpositive(dt * a) * *h + du * b_n;
                 *out += c_n * *h;
             }
+        }
+        for (out, z) in y_t.iter_mut().zip(&z[row]) {
+            *out *= z * sigmoid(*z);
         }
     }
 }
@@ -309,7 +329,7 @@ fn element_states(inputs: &ScanInputs, batch: usize, a_by_state: &[f32], history
         state,
         ..
     } = inputs.shape;
-    let (u, delta, b, _) = inputs.element(batch);
+    let ElementInputs { u, delta, b, .. } = inputs.element(batch);
     let step = channels * state;
     let mut delta_t = vec![0.0f32; channels];
     let mut delta_u = vec![0.0f32; channels];
@@ -358,6 +378,7 @@ struct ElementGradients<'a> {
     delta: &'a mut [f32],
     b: &'a mut [f32],
     c: &'a mut [f32],
+    z: &'a mut [f32],
 }
 
 /// Backward of one batch element by reverse-mode through the recurrence;
@@ -389,7 +410,7 @@ fn backward_element_body(
         state,
         ..
     } = inputs.shape;
-    let (u, delta, b, c) = inputs.element(batch);
+    let ElementInputs { u, delta, b, c, z } = inputs.element(batch);
     let a_by_state = transpose(inputs.a, state);
     let step = channels * state;
     let mut history = vec![0.0f32; length * step];
@@ -405,6 +426,8 @@ fn backward_element_body(
     let mut dt = vec![0.0f32; channels];
     let mut delta_u = vec![0.0f32; channels];
     let mut b_terms = vec![0.0f32; channels];
+    let mut ungated = vec![0.0f32; channels];
+    let mut gy = vec![0.0f32; channels];
     for t in (0..length).rev() {
         let states = &history[t * step..(t + 1) * step];
         let previous = if t > 0 {
@@ -413,9 +436,33 @@ fn backward_element_body(
             &zeros[..]
         };
         let row = t * channels..(t + 1) * channels;
-        let (gy, x, raw) = (&grad_y[row.clone()], &u[row.clone()], &delta[row.clone()]);
+        let (x, raw, z_t) = (&u[row.clone()], &delta[row.clone()], &z[row.clone()]);
         steps(raw, x, &mut dt, &mut delta_u);
-        for ((grad_d, gy), x) in grad_d.iter_mut().zip(gy).zip(x) {
+        // The gate's backward needs the output before it, s = C h + D u.
+        for ((s, d), x) in ungated.iter_mut().zip(inputs.d).zip(x) {
+            *s = d * x;
+        }
+        for n in 0..state {
+            let c_n = c[t * state + n];
+            for (s, h) in ungated
+                .iter_mut()
+                .zip(&states[n * channels..(n + 1) * channels])
+            {
+                *s += c_n * h;
+            }
+        }
+        // y = s SiLU(z): dL/ds = dL/dy SiLU(z), dL/dz = dL/dy s SiLU'(z),
+        // SiLU'(z) = sigmoid(z) (1 + z (1 - sigmoid(z))).
+        for ((gy, grad_z), ((grad_out, s), z)) in gy
+            .iter_mut()
+            .zip(grads.z[row.clone()].iter_mut())
+            .zip(grad_y[row.clone()].iter().zip(&ungated).zip(z_t))
+        {
+            let sigma = sigmoid(*z);
+            *gy = grad_out * z * sigma;
+            *grad_z = grad_out * s * sigma * (1.0 + z * (1.0 - sigma));
+        }
+        for ((grad_d, gy), x) in grad_d.iter_mut().zip(&gy).zip(x) {
             *grad_d += gy * x;
         }
         grad_delta_t.fill(0.0);
@@ -453,7 +500,7 @@ fn backward_element_body(
         }
         for ((grad_u, (sum, gy)), (dt, d)) in grads.u[row]
             .iter_mut()
-            .zip(grad_u_t.iter().zip(gy))
+            .zip(grad_u_t.iter().zip(&gy))
             .zip(dt.iter().zip(inputs.d))
         {
             *grad_u = dt * sum + gy * d;
@@ -485,6 +532,7 @@ pub fn selective_scan_backward(inputs: &ScanInputs, grad_y: &[f32]) -> ScanGradi
     let mut grad_c = vec![0.0f32; shape.input_matrix_len()];
     let mut grad_a = vec![0.0f32; shape.state_matrix_len()];
     let mut grad_d = vec![0.0f32; shape.channels];
+    let mut grad_z = vec![0.0f32; shape.sequence_len()];
     if shape.batch == 0 || sequence == 0 {
         return ScanGradients {
             u: grad_u,
@@ -493,6 +541,7 @@ pub fn selective_scan_backward(inputs: &ScanInputs, grad_y: &[f32]) -> ScanGradi
             b: grad_b,
             c: grad_c,
             d: grad_d,
+            z: grad_z,
         };
     }
     let partials: Vec<(Vec<f32>, Vec<f32>)> = grad_u
@@ -500,14 +549,15 @@ pub fn selective_scan_backward(inputs: &ScanInputs, grad_y: &[f32]) -> ScanGradi
         .zip(grad_delta.par_chunks_mut(sequence))
         .zip(grad_b.par_chunks_mut(matrix.max(1)))
         .zip(grad_c.par_chunks_mut(matrix.max(1)))
+        .zip(grad_z.par_chunks_mut(sequence))
         .enumerate()
-        .map(|(batch, (((u, delta), b), c))| {
+        .map(|(batch, ((((u, delta), b), c), z))| {
             let grad_y_batch = &grad_y[batch * sequence..(batch + 1) * sequence];
             backward_element(
                 inputs,
                 batch,
                 grad_y_batch,
-                ElementGradients { u, delta, b, c },
+                ElementGradients { u, delta, b, c, z },
             )
         })
         .collect();
@@ -528,6 +578,7 @@ pub fn selective_scan_backward(inputs: &ScanInputs, grad_y: &[f32]) -> ScanGradi
         b: grad_b,
         c: grad_c,
         d: grad_d,
+        z: grad_z,
     }
 }
 
@@ -556,7 +607,8 @@ pub fn selective_scan_reference(inputs: &ScanInputs) -> Vec<f64> {
                     *h_n = decay * *h_n + dt * f64::from(inputs.b[bc]) * x;
                     out += f64::from(inputs.c[bc]) * *h_n;
                 }
-                y[at] = out;
+                let gate = f64::from(inputs.z[at]);
+                y[at] = out * gate / (1.0 + (-gate).exp());
             }
         }
     }

@@ -26,7 +26,7 @@ use burn::tensor::{Shape, Tensor, TensorData};
 
 use kernel::{ScanInputs, ScanShape};
 
-/// The six inputs of a scan as backend primitives (layouts in [`kernel`]);
+/// The seven inputs of a scan as backend primitives (layouts in [`kernel`]);
 /// also their gradients, in the same layouts.
 #[derive(ExtensionType)]
 pub struct ScanTensors<B: Backend> {
@@ -43,12 +43,14 @@ pub struct ScanTensors<B: Backend> {
     pub c: FloatTensor<B>,
     /// `D`, `[channels]`.
     pub d: FloatTensor<B>,
+    /// The gate `z`, `[batch, length, channels]`.
+    pub z: FloatTensor<B>,
 }
 
 /// A backend that can run the selective scan.
 #[backend_extension(Flex, Autodiff)]
 pub trait SelectiveScanBackend: Backend {
-    /// `y = scan(u, delta, A, B, C, D)`, `[batch, length, channels]`.
+    /// `y = scan(u, delta, A, B, C, D) * SiLU(z)`, `[batch, length, channels]`.
     fn selective_scan(#[extension_type] inputs: ScanTensors<Self>) -> FloatTensor<Self>;
 
     /// The gradients of every input given `grad_y` = d loss / d y.
@@ -77,7 +79,7 @@ fn flex_tensor(values: Vec<f32>, shape: Shape) -> FlexTensor {
 /// The inputs' values and their shape, checked against each other.
 struct FlexScanInputs {
     shape: ScanShape,
-    values: [Vec<f32>; 6],
+    values: [Vec<f32>; 7],
 }
 
 impl FlexScanInputs {
@@ -97,13 +99,14 @@ impl FlexScanInputs {
             &inputs.b,
             &inputs.c,
             &inputs.d,
+            &inputs.z,
         ]
         .map(flex_values);
         Self { shape, values }
     }
 
     fn borrow(&self) -> ScanInputs<'_> {
-        let [u, delta, a, b, c, d] = &self.values;
+        let [u, delta, a, b, c, d, z] = &self.values;
         ScanInputs {
             shape: self.shape,
             u,
@@ -112,6 +115,7 @@ impl FlexScanInputs {
             b,
             c,
             d,
+            z,
         }
     }
 }
@@ -134,11 +138,12 @@ impl SelectiveScanBackend for Flex {
             &inputs.b,
             &inputs.c,
             &inputs.d,
+            &inputs.z,
         ]
         .map(TensorMetadata::shape);
         let values = FlexScanInputs::new(&inputs);
         let grads = kernel::selective_scan_backward(&values.borrow(), &flex_values(&grad_y));
-        let [u, delta, a, b, c, d] = shapes;
+        let [u, delta, a, b, c, d, z] = shapes;
         ScanTensors {
             u: flex_tensor(grads.u, u),
             delta: flex_tensor(grads.delta, delta),
@@ -146,6 +151,7 @@ impl SelectiveScanBackend for Flex {
             b: flex_tensor(grads.b, b),
             c: flex_tensor(grads.c, c),
             d: flex_tensor(grads.d, d),
+            z: flex_tensor(grads.z, z),
         }
     }
 }
@@ -154,17 +160,17 @@ impl SelectiveScanBackend for Flex {
 #[derive(Debug)]
 struct SelectiveScanStep;
 
-impl<B: Backend + SelectiveScanBackend> Backward<B, 6> for SelectiveScanStep {
-    type State = [FloatTensor<B>; 6];
+impl<B: Backend + SelectiveScanBackend> Backward<B, 7> for SelectiveScanStep {
+    type State = [FloatTensor<B>; 7];
 
     fn backward(
         self,
-        ops: Ops<Self::State, 6>,
+        ops: Ops<Self::State, 7>,
         grads: &mut Gradients,
         _checkpointer: &mut Checkpointer,
     ) {
         let grad_y = grads.consume::<B>(&ops.node);
-        let [u, delta, a, b, c, d] = ops.state;
+        let [u, delta, a, b, c, d, z] = ops.state;
         let inputs = ScanTensors {
             u,
             delta,
@@ -172,9 +178,10 @@ impl<B: Backend + SelectiveScanBackend> Backward<B, 6> for SelectiveScanStep {
             b,
             c,
             d,
+            z,
         };
         let g = B::selective_scan_backward(inputs, grad_y);
-        let input_grads = [g.u, g.delta, g.a, g.b, g.c, g.d];
+        let input_grads = [g.u, g.delta, g.a, g.b, g.c, g.d, g.z];
         for (parent, grad) in ops.parents.into_iter().zip(input_grads) {
             if let Some(node) = parent {
                 grads.register::<B>(node.id, grad);
@@ -194,6 +201,7 @@ impl<B: Backend + SelectiveScanBackend, C: CheckpointStrategy> SelectiveScanBack
             b,
             c,
             d,
+            z,
         } = inputs;
         let nodes = [
             u.node(),
@@ -202,9 +210,10 @@ impl<B: Backend + SelectiveScanBackend, C: CheckpointStrategy> SelectiveScanBack
             b.node(),
             c.node(),
             d.node(),
+            z.node(),
         ];
-        let primitives = [u, delta, a, b, c, d].map(|tensor| tensor.into_primitive());
-        let run = |[u, delta, a, b, c, d]: [FloatTensor<B>; 6]| {
+        let primitives = [u, delta, a, b, c, d, z].map(|tensor| tensor.into_primitive());
+        let run = |[u, delta, a, b, c, d, z]: [FloatTensor<B>; 7]| {
             B::selective_scan(ScanTensors {
                 u,
                 delta,
@@ -212,6 +221,7 @@ impl<B: Backend + SelectiveScanBackend, C: CheckpointStrategy> SelectiveScanBack
                 b,
                 c,
                 d,
+                z,
             })
         };
         match SelectiveScanStep
@@ -240,6 +250,7 @@ impl<B: Backend + SelectiveScanBackend, C: CheckpointStrategy> SelectiveScanBack
             b,
             c,
             d,
+            z,
         } = inputs;
         let inner = ScanTensors {
             u: u.into_primitive(),
@@ -248,6 +259,7 @@ impl<B: Backend + SelectiveScanBackend, C: CheckpointStrategy> SelectiveScanBack
             b: b.into_primitive(),
             c: c.into_primitive(),
             d: d.into_primitive(),
+            z: z.into_primitive(),
         };
         let g = B::selective_scan_backward(inner, grad_y.into_primitive());
         ScanTensors {
@@ -257,12 +269,13 @@ impl<B: Backend + SelectiveScanBackend, C: CheckpointStrategy> SelectiveScanBack
             b: Self::from_inner(g.b),
             c: Self::from_inner(g.c),
             d: Self::from_inner(g.d),
+            z: Self::from_inner(g.z),
         }
     }
 }
 
-/// The selective scan on tensors, stepping by `softplus(delta)` ([`kernel`]):
-/// `u`, `delta`: `[batch, length, channels]`,
+/// The selective scan on tensors, stepping by `softplus(delta)` and gated by
+/// `SiLU(z)` ([`kernel`]): `u`, `delta`, `z`: `[batch, length, channels]`,
 /// `a`: `[channels, state]`, `b`, `c`: `[batch, length, state]`, `d`:
 /// `[channels]`; returns `y`, `[batch, length, channels]`. Differentiable in
 /// every input when the tensors are on an autodiff device.
@@ -273,6 +286,7 @@ pub fn selective_scan(
     b: Tensor<3>,
     c: Tensor<3>,
     d: Tensor<1>,
+    z: Tensor<3>,
 ) -> Tensor<3> {
     let inputs = ScanTensors {
         u: u.into_dispatch(),
@@ -281,6 +295,7 @@ pub fn selective_scan(
         b: b.into_dispatch(),
         c: c.into_dispatch(),
         d: d.into_dispatch(),
+        z: z.into_dispatch(),
     };
     Tensor::from_dispatch(<Dispatch as SelectiveScanBackend>::selective_scan(inputs))
 }

@@ -1,7 +1,7 @@
 //! The scan kernel against a closed form, a plain `f64` reference, and burn
 //! autodiff of the same recurrence written with tensor ops.
 
-use burn::tensor::activation::softplus;
+use burn::tensor::activation::{silu, softplus};
 use burn::tensor::{Device, Tensor, TensorData, s};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -13,10 +13,10 @@ use super::kernel::{
 /// Random scan inputs in Mamba's ranges: raw `delta` in (-7, 0) (steps
 /// `softplus(delta)` from 9e-4 to 0.69), `A` in
 /// (-8, -0.5) (`-exp(A_log)` with `A_log = log(1..16)`), `B`, `C`, `u`, `D`
-/// roughly unit.
+/// roughly unit, the gate `z` in (-3, 3).
 struct RandomScan {
     shape: ScanShape,
-    values: [Vec<f32>; 6],
+    values: [Vec<f32>; 7],
 }
 
 impl RandomScan {
@@ -31,14 +31,15 @@ impl RandomScan {
         let b = draw(shape.input_matrix_len(), -1.0, 1.0);
         let c = draw(shape.input_matrix_len(), -1.0, 1.0);
         let d = draw(shape.channels, -1.0, 1.0);
+        let z = draw(shape.sequence_len(), -3.0, 3.0);
         Self {
             shape,
-            values: [u, delta, a, b, c, d],
+            values: [u, delta, a, b, c, d, z],
         }
     }
 
     fn inputs(&self) -> ScanInputs<'_> {
-        let [u, delta, a, b, c, d] = &self.values;
+        let [u, delta, a, b, c, d, z] = &self.values;
         ScanInputs {
             shape: self.shape,
             u,
@@ -47,6 +48,7 @@ impl RandomScan {
             b,
             c,
             d,
+            z,
         }
     }
 }
@@ -62,8 +64,8 @@ const SHAPE: ScanShape = ScanShape {
 fn constant_single_state_scan_matches_its_closed_form() {
     // N = 1, constant delta, A, B, u: h_t = a h_{t-1} + k with a = exp(dt A),
     // k = dt B u, dt = softplus(delta) = 0.1, so h_t = k (1 - a^(t+1)) /
-    // (1 - a); y_t = C h_t + D u.
-    let (length, a, b, c, d, u) = (50, -2.0f32, 0.7f32, 1.3f32, 0.4f32, 0.9f32);
+    // (1 - a); y_t = (C h_t + D u) SiLU(z) with a constant gate z.
+    let (length, a, b, c, d, u, z) = (50, -2.0f32, 0.7f32, 1.3f32, 0.4f32, 0.9f32, 1.5f32);
     let delta = 0.1f64.exp_m1().ln() as f32;
     let shape = ScanShape {
         batch: 1,
@@ -71,11 +73,12 @@ fn constant_single_state_scan_matches_its_closed_form() {
         channels: 1,
         state: 1,
     };
-    let (us, deltas, bs, cs) = (
+    let (us, deltas, bs, cs, zs) = (
         vec![u; length],
         vec![delta; length],
         vec![b; length],
         vec![c; length],
+        vec![z; length],
     );
     let inputs = ScanInputs {
         shape,
@@ -85,14 +88,16 @@ fn constant_single_state_scan_matches_its_closed_form() {
         b: &bs,
         c: &cs,
         d: &[d],
+        z: &zs,
     };
     let y = selective_scan(&inputs);
+    let gate = f64::from(z) / (1.0 + (-f64::from(z)).exp());
     let dt = f64::from(delta).exp().ln_1p();
     let decay = (dt * f64::from(a)).exp();
     let gain = dt * f64::from(b) * f64::from(u);
     for (t, &y_t) in y.iter().enumerate() {
         let h = gain * (1.0 - decay.powi(t as i32 + 1)) / (1.0 - decay);
-        let expected = f64::from(c) * h + f64::from(d) * f64::from(u);
+        let expected = (f64::from(c) * h + f64::from(d) * f64::from(u)) * gate;
         assert!(
             (f64::from(y_t) - expected).abs() < 1e-6,
             "t {t}: {y_t} vs {expected}"
@@ -128,6 +133,7 @@ fn changing_a_later_input_leaves_earlier_outputs_unchanged() {
             let at = (batch * SHAPE.length + k) * SHAPE.channels + channel;
             changed.values[0][at] += 5.0;
             changed.values[1][at] *= 0.5;
+            changed.values[6][at] -= 1.0;
         }
         for n in 0..SHAPE.state {
             let at = (batch * SHAPE.length + k) * SHAPE.state + n;
@@ -153,7 +159,8 @@ fn changing_a_later_input_leaves_earlier_outputs_unchanged() {
     }
 }
 
-/// The scan with burn tensor ops (burn's softplus on `delta`), one time
+/// The scan with burn tensor ops (burn's softplus on `delta`, its SiLU on
+/// the gate), one time
 /// step at a time: slow, but burn's autodiff differentiates it without any
 /// hand-written derivative.
 fn tensor_op_scan(
@@ -163,6 +170,7 @@ fn tensor_op_scan(
     b: Tensor<3>,
     c: Tensor<3>,
     d: Tensor<1>,
+    z: Tensor<3>,
 ) -> Tensor<3> {
     let [batch, length, channels] = u.dims();
     let state = a.dims()[1];
@@ -187,7 +195,7 @@ fn tensor_op_scan(
         let skip = u_t.reshape([batch, 1, channels]) * d.clone().reshape([1, 1, channels]);
         outputs.push(y_t + skip);
     }
-    Tensor::cat(outputs, 1)
+    Tensor::cat(outputs, 1) * silu(z)
 }
 
 fn tensor<const D: usize>(values: &[f32], dims: [usize; D], device: &Device) -> Tensor<D> {
@@ -229,8 +237,9 @@ fn kernel_gradients_match_autodiff_of_the_tensor_op_scan() {
         .collect();
 
     let device = Device::flex().autodiff();
-    let [u, delta, a, b, c, d] = &scan.values;
+    let [u, delta, a, b, c, d, z] = &scan.values;
     let u_t = tensor(u, [batch, length, channels], &device).require_grad();
+    let z_t = tensor(z, [batch, length, channels], &device).require_grad();
     let delta_t = tensor(delta, [batch, length, channels], &device).require_grad();
     let a_t = tensor(a, [channels, state], &device).require_grad();
     let b_t = tensor(b, [batch, length, state], &device).require_grad();
@@ -243,6 +252,7 @@ fn kernel_gradients_match_autodiff_of_the_tensor_op_scan() {
         b_t.clone(),
         c_t.clone(),
         d_t.clone(),
+        z_t.clone(),
     );
     let loss = (y * tensor(&weights, [batch, length, channels], &device)).sum();
     let grads = loss.backward();
@@ -259,6 +269,7 @@ fn kernel_gradients_match_autodiff_of_the_tensor_op_scan() {
         ("B", kernel.b, values(b_t.grad(&grads).expect("grad B"))),
         ("C", kernel.c, values(c_t.grad(&grads).expect("grad C"))),
         ("D", kernel.d, values(d_t.grad(&grads).expect("grad D"))),
+        ("z", kernel.z, values(z_t.grad(&grads).expect("grad z"))),
     ];
     for (name, from_kernel, from_autodiff) in pairs {
         let worst = worst_relative(&from_kernel, &from_autodiff, 1e-2);
@@ -285,7 +296,7 @@ fn burn_op_runs_the_kernel_forward_and_backward() {
         state,
     } = shape;
     let device = Device::flex().autodiff();
-    let [u, delta, a, b, c, d] = &scan.values;
+    let [u, delta, a, b, c, d, z] = &scan.values;
     let u_t = tensor(u, [batch, length, channels], &device).require_grad();
     let a_t = tensor(a, [channels, state], &device).require_grad();
     let y = super::selective_scan(
@@ -295,6 +306,7 @@ fn burn_op_runs_the_kernel_forward_and_backward() {
         tensor(b, [batch, length, state], &device),
         tensor(c, [batch, length, state], &device),
         tensor(d, [channels], &device),
+        tensor(z, [batch, length, channels], &device),
     );
     assert_eq!(values(y.clone()), selective_scan(&scan.inputs()));
     let grads = y.sum().backward();
