@@ -9,10 +9,11 @@
 //! network instead of a whole window. Products accumulate with `mul_add`,
 //! one instruction in the FMA build (a library call on a CPU without FMA,
 //! several times slower), and the hot paths are loops, not closures: a
-//! closure is compiled on its own, without the caller's AVX2 and FMA. The frame's tokens go through each
-//! block together: a token's projections do not depend on the tokens
-//! beside it in the same block, only its convolution and scan do, so each
-//! weight matrix is read once a frame instead of once a token. The scan
+//! closure is compiled on its own, without the caller's AVX2 and FMA. The
+//! frame's tokens go through each block together: a token's projections
+//! do not depend on the tokens beside it in the same block, only its
+//! convolution and scan do, so each weight matrix is read once a frame
+//! instead of once a token. The scan
 //! state is kept state-major (`[state][inner]`, as the window kernel's
 //! forward), so its loops run over the 256 channels and vectorise, as do
 //! the activations (built on [`exp_nonpositive`], with no library call). It
@@ -634,18 +635,17 @@ mod tests {
 
     #[test]
     fn activations_match_their_definitions_in_f64() {
-        let mut worst = [0.0f64; 3];
+        let mut worst = [0.0f64; 2];
         for k in -6000..=6000 {
             let x = k as f32 * 0.005;
             let v = f64::from(x);
             let expected = [
                 v / (1.0 + (-v).exp()),
-                v.max(0.0) + (-v.abs()).exp().ln_1p(),
                 0.5 * v * (1.0 + erf_by_simpson(v / std::f64::consts::SQRT_2)),
             ];
             for (worst, (got, expected)) in worst
                 .iter_mut()
-                .zip([silu(x), softplus(x), gelu(x)].into_iter().zip(expected))
+                .zip([silu(x), gelu(x)].into_iter().zip(expected))
             {
                 let error = (f64::from(got) - expected).abs() / expected.abs().max(1.0);
                 *worst = worst.max(error);
@@ -653,7 +653,7 @@ mod tests {
         }
         assert!(
             worst.iter().all(|&e| e < 1e-6),
-            "worst error relative to max(|f|, 1) of silu, softplus, gelu: {worst:?}"
+            "worst error relative to max(|f|, 1) of silu, gelu: {worst:?}"
         );
     }
 

@@ -208,7 +208,7 @@ pub(crate) fn softplus(x: f32) -> f32 {
     x.max(0.0) + ln_1p_unit(exp_nonpositive(-x.abs()))
 }
 
-/// Lanes of the partial sums over the state: sums are kept per lane and
+/// Lanes of the partial sums of [`lane_sum`]: sums are kept per lane and
 /// added at the end, so that the compiler can vectorise them (it may not
 /// reorder a single f32 sum).
 const LANES: usize = 8;
@@ -631,5 +631,29 @@ mod tests {
         assert!(worst < 5e-7, "worst relative error {worst:e}");
         assert_eq!(exp_nonpositive(0.0), 1.0);
         assert!(exp_nonpositive(-1e6) < 1e-37);
+    }
+
+    #[test]
+    fn softplus_and_sigmoid_match_their_definitions_in_f64() {
+        let mut worst = [0.0f64; 2];
+        for k in -6000..=6000 {
+            let x = k as f32 * 0.005;
+            let v = f64::from(x);
+            let expected = [
+                v.max(0.0) + (-v.abs()).exp().ln_1p(),
+                1.0 / (1.0 + (-v).exp()),
+            ];
+            for (worst, (got, expected)) in worst
+                .iter_mut()
+                .zip([softplus(x), sigmoid(x)].into_iter().zip(expected))
+            {
+                let error = (f64::from(got) - expected).abs() / expected.abs().max(1.0);
+                *worst = worst.max(error);
+            }
+        }
+        assert!(
+            worst.iter().all(|&e| e < 1e-6),
+            "worst error relative to max(|f|, 1) of softplus, sigmoid: {worst:?}"
+        );
     }
 }
