@@ -14,6 +14,9 @@ use muse_estimator::muse::inputs::{batch, fit_normalisation};
 use muse_estimator::muse::model::{
     CovarianceBase, Modalities, ModelSpec, MuseConfig, MuseMode, TokenLayout,
 };
+use muse_estimator::muse::scan::kernel::{
+    ScanInputs, ScanShape, selective_scan, selective_scan_backward,
+};
 use muse_estimator::muse::stream::MuseStream;
 use muse_estimator::muse::synthetic::mis_scaled_flight;
 use muse_estimator::muse::train::{TrainOptions, Trainer, windows_of};
@@ -255,6 +258,80 @@ pub fn bench_inference(repeats: usize) -> Result<()> {
         1e3 * median(update_s)
     );
     bench_encoders(&one_thread, repeats)
+}
+
+/// Times the selective-scan kernel alone at one training step's size
+/// (`batch` sequences of 300 tokens, 256 channels, 16 states, as each of
+/// the 4 Mamba blocks runs it) on every core rayon sees: forward, and
+/// backward (which recomputes the states); prints medians, and
+/// nanoseconds per state element and core.
+pub fn bench_scan(batch: usize, repeats: usize) -> Result<()> {
+    let shape = ScanShape {
+        batch,
+        length: 3 * WINDOW_FRAMES,
+        channels: 256,
+        state: 16,
+    };
+    // Fixed values in Mamba's ranges: raw steps in (-7, 0), A in (-8, -0.5).
+    let pattern = |len: usize, low: f32, high: f32| -> Vec<f32> {
+        (0..len)
+            .map(|k| low + (high - low) * ((k * 7919 % 1013) as f32 / 1013.0))
+            .collect()
+    };
+    let sequence = shape.sequence_len();
+    let (u, delta, z) = (
+        pattern(sequence, -1.0, 1.0),
+        pattern(sequence, -7.0, 0.0),
+        pattern(sequence, -3.0, 3.0),
+    );
+    let a = pattern(shape.state_matrix_len(), -8.0, -0.5);
+    let (b, c) = (
+        pattern(shape.input_matrix_len(), -1.0, 1.0),
+        pattern(shape.input_matrix_len(), -1.0, 1.0),
+    );
+    let d = pattern(shape.channels, -1.0, 1.0);
+    let grad_y = pattern(sequence, -1.0, 1.0);
+    let inputs = ScanInputs {
+        shape,
+        u: &u,
+        delta: &delta,
+        a: &a,
+        b: &b,
+        c: &c,
+        d: &d,
+        z: &z,
+    };
+    let time = |work: &dyn Fn()| -> f64 {
+        work();
+        median(
+            (0..repeats.max(1))
+                .map(|_| {
+                    let started = Instant::now();
+                    work();
+                    started.elapsed().as_secs_f64()
+                })
+                .collect(),
+        )
+    };
+    let forward_s = time(&|| {
+        std::hint::black_box(selective_scan(&inputs));
+    });
+    let backward_s = time(&|| {
+        std::hint::black_box(selective_scan_backward(&inputs, &grad_y));
+    });
+    let threads = rayon::current_num_threads();
+    let per_element_ns =
+        |wall_s: f64| 1e9 * wall_s * threads as f64 / (sequence * shape.state) as f64;
+    println!(
+        "selective scan (batch {batch}, {} tokens, 256 channels, 16 states, {threads} rayon threads, median of {}): forward {:.1} ms ({:.2} ns per state element and core), backward {:.1} ms ({:.2} ns)",
+        shape.length,
+        repeats.max(1),
+        1e3 * forward_s,
+        per_element_ns(forward_s),
+        1e3 * backward_s,
+        per_element_ns(backward_s),
+    );
+    Ok(())
 }
 
 /// Times the frozen encoders' work per frame on one thread: the thumbnails

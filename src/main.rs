@@ -164,6 +164,16 @@ enum BenchTarget {
         #[arg(long, default_value_t = 5)]
         steps: usize,
     },
+    /// The selective-scan kernel alone, forward and backward, at one
+    /// training step's size per Mamba block.
+    Scan {
+        /// Sequences per batch.
+        #[arg(long, default_value_t = 32)]
+        batch: usize,
+        /// Runs; the median is reported.
+        #[arg(long, default_value_t = 10)]
+        repeats: usize,
+    },
     /// MUSE inference on one core: one window of 100 frames, and the
     /// streaming update per frame.
     Inference {
@@ -271,6 +281,7 @@ fn main() -> ExitCode {
                 scenario.load().and_then(|s| bench::bench_vio(&s, *repeats))
             }
             BenchTarget::Train { batch, steps } => bench::bench_train_step(*batch, *steps),
+            BenchTarget::Scan { batch, repeats } => bench::bench_scan(*batch, *repeats),
             BenchTarget::Inference { repeats } => bench::bench_inference(*repeats),
         },
     };
