@@ -18,6 +18,13 @@ use muse_scenarios::generate::generate;
 use muse_scenarios::render::{render_frame, side_by_side};
 use muse_scenarios::scenario::{BUILTIN, DEFAULT_SCENARIO, Scenario, builtin};
 
+/// mimalloc instead of glibc's allocator: burn allocates and frees tensors
+/// of tens of MB every training step, which glibc hands back to the kernel
+/// and faults in again page by page (page faults and zeroing were about 7 %
+/// of a training step).
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 /// Simulation-driven stress-testing harness for learned uncertainty in
 /// visual-inertial odometry.
 #[derive(Parser)]
