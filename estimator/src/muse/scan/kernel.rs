@@ -155,24 +155,26 @@ impl ScanInputs<'_> {
 /// `exp(x)` for `x <= 0`, accurate to a few f32 ulps, branch-free so that
 /// the state loop vectorises (the scan spends most of its time here):
 /// `x = k ln 2 + r` with `|r| <= ln 2 / 2`, `e^r` by its degree-6 Taylor
-/// polynomial (truncation below 1.2e-7 relative), `2^k` by the exponent
-/// bits. `k` is rounded by adding and subtracting `1.5 * 2^23`, which needs
-/// no rounding instruction (SSE2 has none). Inputs below -87 (results under
-/// f32's normal range) return `exp(-87)`, about 1.6e-38, which is zero for
-/// the scan.
+/// polynomial (truncation below 1.2e-7 relative) in Horner's form with
+/// fused multiply-adds (one instruction each in the AVX2/FMA build, a
+/// library call in the baseline one), `2^k` by the exponent bits. `k` is
+/// rounded by adding and subtracting `1.5 * 2^23`, which needs no rounding
+/// instruction (SSE2 has none). Inputs below -87 (results under f32's
+/// normal range) return `exp(-87)`, about 1.6e-38, which is zero for the
+/// scan.
 #[inline(always)]
 pub(crate) fn exp_nonpositive(x: f32) -> f32 {
     const LN_2_HI: f32 = 0.693_145_75;
     const LN_2_LO: f32 = 1.428_606_8e-6;
     const ROUNDING: f32 = 12_582_912.0;
     let x = x.clamp(-87.0, 0.0);
-    let shifted = x * std::f32::consts::LOG2_E + ROUNDING;
+    let shifted = x.mul_add(std::f32::consts::LOG2_E, ROUNDING);
     let k = shifted - ROUNDING;
-    let r = x - k * LN_2_HI - k * LN_2_LO;
-    let p = 1.0
-        + r * (1.0
-            + r * (0.5
-                + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
+    let r = (-k).mul_add(LN_2_LO, (-k).mul_add(LN_2_HI, x));
+    let mut p = r.mul_add(1.0 / 720.0, 1.0 / 120.0);
+    for coefficient in [1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0] {
+        p = p.mul_add(r, coefficient);
+    }
     // `ROUNDING + k + 127` is an integer below 2^22 above `1.5 * 2^23`, so
     // its low mantissa bits are `k + 127`, the biased exponent of `2^k`
     // (a float-to-int cast would not vectorise: Rust's saturates).
