@@ -229,17 +229,28 @@ fn lane_sum(len: usize, mut values: impl FnMut(usize) -> f32) -> f32 {
     lanes.iter().sum::<f32>() + tail
 }
 
-/// Runs `$body` compiled for AVX2 and FMA when the CPU has them (checked at
-/// run time, so one binary runs on any x86-64), else for the baseline
-/// target: the vectorised loops are 8 wide instead of 4. `$body` must be
+/// Runs `$body` compiled for the widest vectors the CPU has, checked at run
+/// time so that one binary runs on any x86-64: AVX-512 (16 lanes), else
+/// AVX2 and FMA (8), else the baseline target (4). `$body` must be
 /// `#[inline(always)]`, with everything hot it calls, so that it is
-/// compiled inside the AVX2 function.
+/// compiled inside each of these functions.
 macro_rules! with_best_simd {
     ($avx2:ident, $body:ident, ($($arg:ident: $ty:ty),*) -> $ret:ty) => {{
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
+        unsafe fn avx512($($arg: $ty),*) -> $ret {
+            $body($($arg),*)
+        }
         #[cfg(target_arch = "x86_64")]
         #[target_feature(enable = "avx2,fma")]
         unsafe fn $avx2($($arg: $ty),*) -> $ret {
             $body($($arg),*)
+        }
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512vl") {
+            // SAFETY: the CPU has AVX-512F and VL (and so AVX2 and FMA),
+            // checked just above.
+            return unsafe { avx512($($arg),*) };
         }
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
