@@ -35,6 +35,21 @@ fn median(mut values: Vec<f64>) -> f64 {
     values[values.len() / 2]
 }
 
+/// Median wall time of `repeats` runs of `work` (at least one), s, after
+/// one untimed warm-up run.
+fn median_wall_s(repeats: usize, work: &dyn Fn()) -> f64 {
+    work();
+    median(
+        (0..repeats.max(1))
+            .map(|_| {
+                let started = Instant::now();
+                work();
+                started.elapsed().as_secs_f64()
+            })
+            .collect(),
+    )
+}
+
 /// Times `generate` of `scenario` into a temporary folder, and the flight
 /// alone into memory, `repeats` times each; prints simulated seconds per
 /// wall second.
@@ -214,7 +229,7 @@ pub fn bench_inference(repeats: usize) -> Result<()> {
         .num_threads(1)
         .build()
         .context("a one-thread pool for the benchmark")?;
-    let wall_s: Vec<f64> = one_thread.install(|| {
+    let window_s = one_thread.install(|| {
         let input = batch(
             &[&windows[0]],
             &config.normalisation,
@@ -222,21 +237,16 @@ pub fn bench_inference(repeats: usize) -> Result<()> {
             &device,
         )
         .input;
-        model.forward(&input);
-        (0..repeats.max(1))
-            .map(|_| {
-                let started = Instant::now();
-                let output = model.forward(&input);
-                let _ = output.ldl.into_data();
-                started.elapsed().as_secs_f64()
-            })
-            .collect()
+        median_wall_s(repeats, &|| {
+            let output = model.forward(&input);
+            let _ = output.ldl.into_data();
+        })
     });
     println!(
         "muse inference, one window of {} frames at batch 1, one thread, median of {}: {:.2} ms",
         WINDOW_FRAMES,
-        wall_s.len(),
-        1e3 * median(wall_s)
+        repeats.max(1),
+        1e3 * window_s
     );
     let flight = mis_scaled_flight("bench", WINDOW_FRAMES, 0.05, 0.002, 2);
     let mut interleaved = config;
@@ -301,18 +311,7 @@ pub fn bench_scan(batch: usize, repeats: usize) -> Result<()> {
         d: &d,
         z: &z,
     };
-    let time = |work: &dyn Fn()| -> f64 {
-        work();
-        median(
-            (0..repeats.max(1))
-                .map(|_| {
-                    let started = Instant::now();
-                    work();
-                    started.elapsed().as_secs_f64()
-                })
-                .collect(),
-        )
-    };
+    let time = |work: &dyn Fn()| median_wall_s(repeats, work);
     let forward_s = time(&|| {
         std::hint::black_box(selective_scan(&inputs));
     });
@@ -349,17 +348,7 @@ fn bench_encoders(pool: &rayon::ThreadPool, repeats: usize) -> Result<()> {
     let window: ImuWindow = (0..INERTIAL_WINDOW_SAMPLES)
         .map(|k| [0.1, -0.2, 0.05 * k as f32, 0.3, 0.1, 9.81, 1.0])
         .collect();
-    let time = |work: &dyn Fn()| -> f64 {
-        work();
-        let wall_s: Vec<f64> = (0..repeats.max(1))
-            .map(|_| {
-                let started = Instant::now();
-                work();
-                started.elapsed().as_secs_f64()
-            })
-            .collect();
-        1e3 * median(wall_s)
-    };
+    let time = |work: &dyn Fn()| 1e3 * median_wall_s(repeats, work);
     let (keypoint_ms, inertial_ms) = pool.install(|| {
         let keypoint = time(&|| {
             let pair = (Thumbnail::of(&image), Thumbnail::of(&image));
