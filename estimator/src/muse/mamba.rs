@@ -1,8 +1,9 @@
 //! Mamba (Gu and Dao 2023), as state-spaces/mamba `mamba_simple.py` builds
-//! it, on burn tensors with the fused scan of [`super::scan`].
+//! it, on burn tensors with the fused convolution of [`super::conv`] and
+//! the fused scan of [`super::scan`].
 //!
 //! One mixer: `in_proj` splits into `x` and the gate `z`; `x` goes through a
-//! depthwise causal conv1d (kernel 4) and SiLU, then `x_proj` gives the
+//! depthwise causal conv1d (kernel 4) and SiLU (one op), then `x_proj` gives the
 //! step-size rank vector and the per-step `B`, `C`; `delta =
 //! softplus(dt_proj(.))` (the softplus inside the scan's kernel, as in
 //! Mamba's); the selective scan runs with `A = -exp(A_log)`
@@ -15,10 +16,10 @@
 
 use burn::module::{Module, Param};
 use burn::nn::{Linear, LinearConfig, RmsNorm, RmsNormConfig};
-use burn::tensor::activation::silu;
 use burn::tensor::{Device, Distribution, Int, Tensor, s};
 use serde::{Deserialize, Serialize};
 
+use super::conv::causal_conv_silu;
 use super::scan::selective_scan;
 
 /// Kernel size of the causal depthwise convolution.
@@ -148,37 +149,12 @@ pub struct MambaBlock {
 }
 
 impl MambaBlock {
-    /// Causal depthwise conv over time: `y[t] = bias + sum_k w[k] x[t - 3 + k]`
-    /// with zeros before the start, as four shifted multiply-adds (faster
-    /// here than a grouped `Conv1d`).
-    fn causal_conv(&self, x: Tensor<3>) -> Tensor<3> {
-        let [batch, length, inner] = x.dims();
-        let padding = Tensor::<3>::zeros([batch, CONV_KERNEL - 1, inner], &x.device());
-        let padded = Tensor::cat(vec![padding, x], 1);
-        let weight = self.conv_weight.val();
-        let mut y = self
-            .conv_bias
-            .val()
-            .reshape([1, 1, inner])
-            .repeat_dim(0, batch)
-            .repeat_dim(1, length);
-        for tap in 0..CONV_KERNEL {
-            let shifted = padded.clone().slice(s![.., tap..tap + length, ..]);
-            let w = weight
-                .clone()
-                .slice(s![tap..tap + 1, ..])
-                .reshape([1, 1, inner]);
-            y = y + shifted * w;
-        }
-        y
-    }
-
     fn mixer(&self, hidden: Tensor<3>) -> Tensor<3> {
         let inner = self.inner;
         let projected = self.in_proj.forward(hidden);
         let x = projected.clone().slice(s![.., .., 0..inner]);
         let z = projected.slice(s![.., .., inner..2 * inner]);
-        let x = silu(self.causal_conv(x));
+        let x = causal_conv_silu(x, self.conv_weight.val(), self.conv_bias.val());
         let parameters = self.x_proj.forward(x.clone());
         let (rank, state) = (self.dt_rank, self.state);
         let dt = parameters.clone().slice(s![.., .., 0..rank]);

@@ -64,15 +64,16 @@ pub trait SelectiveScanBackend: Backend {
 ///
 /// # Panics
 /// When the tensor is not `f32` (the MUSE network runs in f32).
-fn flex_values(tensor: &FlexTensor) -> Vec<f32> {
+pub(super) fn flex_values(tensor: &FlexTensor) -> Vec<f32> {
     tensor
         .clone()
         .into_data()
         .try_to_vec::<f32>()
-        .unwrap_or_else(|error| panic!("selective scan needs f32 tensors: {error:?}"))
+        .unwrap_or_else(|error| panic!("the MUSE kernels need f32 tensors: {error:?}"))
 }
 
-fn flex_tensor(values: Vec<f32>, shape: Shape) -> FlexTensor {
+/// A Flex tensor of `values` in row-major order.
+pub(super) fn flex_tensor(values: Vec<f32>, shape: Shape) -> FlexTensor {
     FlexTensor::from_data(TensorData::new(values, shape))
 }
 
