@@ -27,6 +27,7 @@ pub mod evaluation;
 pub mod flight;
 pub mod image_statistics;
 pub mod inputs;
+mod kernel_op;
 pub mod ldl;
 pub mod loss;
 pub mod mamba;

@@ -10,7 +10,7 @@ mod tests;
 
 use burn::backend::autodiff::checkpoint::{base::Checkpointer, strategy::CheckpointStrategy};
 use burn::backend::autodiff::grads::Gradients;
-use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::autodiff::ops::{Backward, Ops};
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{
     Autodiff, AutodiffBackend, Backend, Dispatch, ExtensionType, Flex, TensorMetadata,
@@ -18,7 +18,7 @@ use burn::backend::{
 };
 use burn::tensor::Tensor;
 
-use super::scan::{flex_tensor, flex_values};
+use super::kernel_op::{flex_tensor, flex_values, register_gradients, tracked};
 use kernel::{ConvInputs, ConvShape};
 
 /// The three inputs of a convolution as backend primitives (layouts in
@@ -113,36 +113,19 @@ impl<B: Backend + CausalConvBackend> Backward<B, 3> for CausalConvStep {
         grads: &mut Gradients,
         _checkpointer: &mut Checkpointer,
     ) {
-        let grad_y = grads.consume::<B>(&ops.node);
-        let [x, weight, bias] = ops.state;
-        let g = B::causal_conv_silu_backward(ConvTensors { x, weight, bias }, grad_y);
-        for (parent, grad) in ops.parents.into_iter().zip([g.x, g.weight, g.bias]) {
-            if let Some(node) = parent {
-                grads.register::<B>(node.id, grad);
-            }
-        }
+        register_gradients::<B, 3>(ops, grads, |[x, weight, bias], grad_y| {
+            let g = B::causal_conv_silu_backward(ConvTensors { x, weight, bias }, grad_y);
+            [g.x, g.weight, g.bias]
+        });
     }
 }
 
 impl<B: Backend + CausalConvBackend, C: CheckpointStrategy> CausalConvBackend for Autodiff<B, C> {
     fn causal_conv_silu(inputs: ConvTensors<Self>) -> FloatTensor<Self> {
         let ConvTensors { x, weight, bias } = inputs;
-        let nodes = [x.node(), weight.node(), bias.node()];
-        let primitives = [x, weight, bias].map(|tensor| tensor.into_primitive());
-        let run = |[x, weight, bias]: [FloatTensor<B>; 3]| {
+        tracked::<B, C, _, 3>(CausalConvStep, [x, weight, bias], |[x, weight, bias]| {
             B::causal_conv_silu(ConvTensors { x, weight, bias })
-        };
-        match CausalConvStep
-            .prepare::<C>(nodes)
-            .compute_bound()
-            .stateful()
-        {
-            OpsKind::Tracked(prep) => {
-                let output = run(primitives.clone());
-                prep.finish(primitives, output)
-            }
-            OpsKind::UnTracked(prep) => prep.finish(run(primitives)),
-        }
+        })
     }
 
     /// The gradients as constants: the backward itself is not

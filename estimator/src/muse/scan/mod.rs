@@ -15,15 +15,15 @@ mod tests;
 
 use burn::backend::autodiff::checkpoint::{base::Checkpointer, strategy::CheckpointStrategy};
 use burn::backend::autodiff::grads::Gradients;
-use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
-use burn::backend::flex::FlexTensor;
+use burn::backend::autodiff::ops::{Backward, Ops};
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{
     Autodiff, AutodiffBackend, Backend, Dispatch, ExtensionType, Flex, TensorMetadata,
     backend_extension,
 };
-use burn::tensor::{Shape, Tensor, TensorData};
+use burn::tensor::Tensor;
 
+use super::kernel_op::{flex_tensor, flex_values, register_gradients, tracked};
 use kernel::{ScanInputs, ScanShape};
 
 /// The seven inputs of a scan as backend primitives (layouts in [`kernel`]);
@@ -58,23 +58,6 @@ pub trait SelectiveScanBackend: Backend {
         #[extension_type] inputs: ScanTensors<Self>,
         grad_y: FloatTensor<Self>,
     ) -> ScanTensors<Self>;
-}
-
-/// An `f32` Flex tensor's values in row-major order.
-///
-/// # Panics
-/// When the tensor is not `f32` (the MUSE network runs in f32).
-pub(super) fn flex_values(tensor: &FlexTensor) -> Vec<f32> {
-    tensor
-        .clone()
-        .into_data()
-        .try_to_vec::<f32>()
-        .unwrap_or_else(|error| panic!("the MUSE kernels need f32 tensors: {error:?}"))
-}
-
-/// A Flex tensor of `values` in row-major order.
-pub(super) fn flex_tensor(values: Vec<f32>, shape: Shape) -> FlexTensor {
-    FlexTensor::from_data(TensorData::new(values, shape))
 }
 
 /// The inputs' values and their shape, checked against each other.
@@ -170,24 +153,19 @@ impl<B: Backend + SelectiveScanBackend> Backward<B, 7> for SelectiveScanStep {
         grads: &mut Gradients,
         _checkpointer: &mut Checkpointer,
     ) {
-        let grad_y = grads.consume::<B>(&ops.node);
-        let [u, delta, a, b, c, d, z] = ops.state;
-        let inputs = ScanTensors {
-            u,
-            delta,
-            a,
-            b,
-            c,
-            d,
-            z,
-        };
-        let g = B::selective_scan_backward(inputs, grad_y);
-        let input_grads = [g.u, g.delta, g.a, g.b, g.c, g.d, g.z];
-        for (parent, grad) in ops.parents.into_iter().zip(input_grads) {
-            if let Some(node) = parent {
-                grads.register::<B>(node.id, grad);
-            }
-        }
+        register_gradients::<B, 7>(ops, grads, |[u, delta, a, b, c, d, z], grad_y| {
+            let inputs = ScanTensors {
+                u,
+                delta,
+                a,
+                b,
+                c,
+                d,
+                z,
+            };
+            let g = B::selective_scan_backward(inputs, grad_y);
+            [g.u, g.delta, g.a, g.b, g.c, g.d, g.z]
+        });
     }
 }
 
@@ -204,38 +182,21 @@ impl<B: Backend + SelectiveScanBackend, C: CheckpointStrategy> SelectiveScanBack
             d,
             z,
         } = inputs;
-        let nodes = [
-            u.node(),
-            delta.node(),
-            a.node(),
-            b.node(),
-            c.node(),
-            d.node(),
-            z.node(),
-        ];
-        let primitives = [u, delta, a, b, c, d, z].map(|tensor| tensor.into_primitive());
-        let run = |[u, delta, a, b, c, d, z]: [FloatTensor<B>; 7]| {
-            B::selective_scan(ScanTensors {
-                u,
-                delta,
-                a,
-                b,
-                c,
-                d,
-                z,
-            })
-        };
-        match SelectiveScanStep
-            .prepare::<C>(nodes)
-            .compute_bound()
-            .stateful()
-        {
-            OpsKind::Tracked(prep) => {
-                let output = run(primitives.clone());
-                prep.finish(primitives, output)
-            }
-            OpsKind::UnTracked(prep) => prep.finish(run(primitives)),
-        }
+        tracked::<B, C, _, 7>(
+            SelectiveScanStep,
+            [u, delta, a, b, c, d, z],
+            |[u, delta, a, b, c, d, z]| {
+                B::selective_scan(ScanTensors {
+                    u,
+                    delta,
+                    a,
+                    b,
+                    c,
+                    d,
+                    z,
+                })
+            },
+        )
     }
 
     /// The gradients as constants: the backward itself is not
