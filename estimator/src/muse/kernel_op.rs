@@ -2,6 +2,8 @@
 //! [`super::conv`]): Flex tensors to and from `f32` values, and recording
 //! the op for autodiff with its analytic backward.
 
+use std::borrow::Cow;
+
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
@@ -10,16 +12,26 @@ use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, Backend};
 use burn::tensor::{Shape, TensorData};
 
-/// An `f32` Flex tensor's values in row-major order.
+/// An `f32` Flex tensor's values in row-major order: borrowed when the
+/// tensor is contiguous (most are), else copied once into that order (a
+/// slice of a wider tensor, as the gate `z` of `in_proj`'s output). Copying
+/// every input out and back (twice: a clone and a vector) was a tenth of a
+/// training step.
 ///
 /// # Panics
 /// When the tensor is not `f32` (the MUSE network runs in f32).
-pub(super) fn flex_values(tensor: &FlexTensor) -> Vec<f32> {
-    tensor
-        .clone()
-        .into_data()
-        .try_to_vec::<f32>()
-        .unwrap_or_else(|error| panic!("the MUSE kernels need f32 tensors: {error:?}"))
+pub(super) fn flex_values(tensor: &FlexTensor) -> Cow<'_, [f32]> {
+    if let Some(values) = tensor.as_slice::<f32>() {
+        return Cow::Borrowed(values);
+    }
+    let contiguous = tensor.to_contiguous();
+    let values = contiguous.as_slice::<f32>().unwrap_or_else(|| {
+        panic!(
+            "the MUSE kernels need f32 tensors, got {:?}",
+            tensor.dtype()
+        )
+    });
+    Cow::Owned(values.to_vec())
 }
 
 /// A Flex tensor of `values` in row-major order.

@@ -8,6 +8,8 @@ pub mod kernel;
 #[cfg(test)]
 mod tests;
 
+use std::borrow::Cow;
+
 use burn::backend::autodiff::checkpoint::{base::Checkpointer, strategy::CheckpointStrategy};
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops};
@@ -47,13 +49,13 @@ pub trait CausalConvBackend: Backend {
 }
 
 /// The inputs' values and their shape.
-struct FlexConvInputs {
+struct FlexConvInputs<'a> {
     shape: ConvShape,
-    values: [Vec<f32>; 3],
+    values: [Cow<'a, [f32]>; 3],
 }
 
-impl FlexConvInputs {
-    fn new(inputs: &ConvTensors<Flex>) -> Self {
+impl<'a> FlexConvInputs<'a> {
+    fn new(inputs: &'a ConvTensors<Flex>) -> Self {
         let [batch, length, channels] = inputs.x.shape().dims::<3>();
         let [taps, _] = inputs.weight.shape().dims::<2>();
         let shape = ConvShape {

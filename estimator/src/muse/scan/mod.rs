@@ -13,6 +13,8 @@ pub mod kernel;
 #[cfg(test)]
 mod tests;
 
+use std::borrow::Cow;
+
 use burn::backend::autodiff::checkpoint::{base::Checkpointer, strategy::CheckpointStrategy};
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops};
@@ -61,13 +63,13 @@ pub trait SelectiveScanBackend: Backend {
 }
 
 /// The inputs' values and their shape, checked against each other.
-struct FlexScanInputs {
+struct FlexScanInputs<'a> {
     shape: ScanShape,
-    values: [Vec<f32>; 7],
+    values: [Cow<'a, [f32]>; 7],
 }
 
-impl FlexScanInputs {
-    fn new(inputs: &ScanTensors<Flex>) -> Self {
+impl<'a> FlexScanInputs<'a> {
+    fn new(inputs: &'a ScanTensors<Flex>) -> Self {
         let [batch, length, channels] = inputs.u.shape().dims::<3>();
         let [_, state] = inputs.a.shape().dims::<2>();
         let shape = ScanShape {
