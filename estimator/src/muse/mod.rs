@@ -35,6 +35,7 @@ pub mod model;
 pub mod param_ids;
 pub mod predict;
 pub mod scan;
+pub mod simd;
 pub mod stream;
 pub mod synthetic;
 pub mod train;

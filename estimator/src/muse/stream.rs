@@ -30,7 +30,8 @@ use super::mamba::{CONV_KERNEL, MambaBlock};
 use super::model::{
     CovarianceBase, Decoder, Encoder, Muse, MuseConfig, Normalisation, TokenLayout,
 };
-use super::scan::kernel::{exp_nonpositive, sigmoid, softplus, transpose, with_best_simd};
+use super::scan::kernel::{exp_nonpositive, sigmoid, softplus, transpose};
+use super::simd::{Simd, with_simd};
 use super::window::{AnchorFrame, SKIP_FEATURE_DIM, StreamInputs};
 use crate::metrics::uncertainty::Gaussian6;
 use burn::module::Param;
@@ -505,7 +506,7 @@ impl MuseStream {
 /// advancing the stream's block states: the mean (zeros in zero-mean
 /// mode) and the LDL values, in standardised units.
 fn network(stream: &mut MuseStream, inputs: &[Vec<f32>; 3]) -> (Vec<f32>, Vec<f32>) {
-    with_best_simd!(network_avx2, network_body, (stream: &mut MuseStream, inputs: &[Vec<f32>; 3]) -> (Vec<f32>, Vec<f32>))
+    with_simd!(Simd::best(), network_body, (stream: &mut MuseStream, inputs: &[Vec<f32>; 3]) -> (Vec<f32>, Vec<f32>))
 }
 
 #[inline(always)]

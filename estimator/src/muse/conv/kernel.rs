@@ -22,7 +22,8 @@
 
 use rayon::prelude::*;
 
-use crate::muse::scan::kernel::{sigmoid, with_best_simd};
+use crate::muse::scan::kernel::sigmoid;
+use crate::muse::simd::{Simd, with_simd};
 
 /// Sizes of one convolution.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -117,8 +118,8 @@ fn pre_activation(inputs: &ConvInputs, x: &[f32], t: usize, p: &mut [f32]) {
 }
 
 /// Runs the convolution of one batch element, writing its `y`.
-fn forward_element(inputs: &ConvInputs, batch: usize, y: &mut [f32]) {
-    with_best_simd!(forward_element_avx2, forward_element_body, (inputs: &ConvInputs, batch: usize, y: &mut [f32]) -> ())
+fn forward_element(simd: Simd, inputs: &ConvInputs, batch: usize, y: &mut [f32]) {
+    with_simd!(simd, forward_element_body, (inputs: &ConvInputs, batch: usize, y: &mut [f32]) -> ())
 }
 
 #[inline(always)]
@@ -132,11 +133,18 @@ fn forward_element_body(inputs: &ConvInputs, batch: usize, y: &mut [f32]) {
     }
 }
 
-/// `y = SiLU(causal_conv(x))`, `[batch, length, channels]`.
+/// `y = SiLU(causal_conv(x))`, `[batch, length, channels]`, on the widest
+/// [`Simd`] level the CPU runs.
 ///
 /// # Panics
 /// When a slice's length does not match `inputs.shape`.
 pub fn causal_conv_silu(inputs: &ConvInputs) -> Vec<f32> {
+    causal_conv_silu_on(Simd::best(), inputs)
+}
+
+/// [`causal_conv_silu`] on `simd` (or the widest level below it the CPU
+/// runs).
+pub fn causal_conv_silu_on(simd: Simd, inputs: &ConvInputs) -> Vec<f32> {
     inputs.check();
     let mut y = vec![0.0f32; inputs.shape.sequence_len()];
     let sequence = inputs.shape.length * inputs.shape.channels;
@@ -145,7 +153,7 @@ pub fn causal_conv_silu(inputs: &ConvInputs) -> Vec<f32> {
     }
     y.par_chunks_mut(sequence)
         .enumerate()
-        .for_each(|(batch, y_batch)| forward_element(inputs, batch, y_batch));
+        .for_each(|(batch, y_batch)| forward_element(simd, inputs, batch, y_batch));
     y
 }
 
@@ -159,12 +167,13 @@ struct ParameterGradients {
 /// Backward of one batch element: writes its `dL/dx`, returns its shares of
 /// `dL/dw` and `dL/d bias`.
 fn backward_element(
+    simd: Simd,
     inputs: &ConvInputs,
     batch: usize,
     grad_y: &[f32],
     grad_x: &mut [f32],
 ) -> ParameterGradients {
-    with_best_simd!(backward_element_avx2, backward_element_body, (inputs: &ConvInputs, batch: usize, grad_y: &[f32], grad_x: &mut [f32]) -> ParameterGradients)
+    with_simd!(simd, backward_element_body, (inputs: &ConvInputs, batch: usize, grad_y: &[f32], grad_x: &mut [f32]) -> ParameterGradients)
 }
 
 /// With `g = dL/dp = dL/dy SiLU'(p)`, `SiLU'(p) = sigmoid(p) (1 + p (1 -
@@ -221,11 +230,22 @@ fn backward_element_body(
 }
 
 /// Gradients of a loss with respect to every input, given `grad_y` =
-/// d loss / d y (`[batch, length, channels]`).
+/// d loss / d y (`[batch, length, channels]`), on the widest [`Simd`] level
+/// the CPU runs.
 ///
 /// # Panics
 /// When a slice's length does not match `inputs.shape`.
 pub fn causal_conv_silu_backward(inputs: &ConvInputs, grad_y: &[f32]) -> ConvGradients {
+    causal_conv_silu_backward_on(Simd::best(), inputs, grad_y)
+}
+
+/// [`causal_conv_silu_backward`] on `simd` (or the widest level below it
+/// the CPU runs).
+pub fn causal_conv_silu_backward_on(
+    simd: Simd,
+    inputs: &ConvInputs,
+    grad_y: &[f32],
+) -> ConvGradients {
     inputs.check();
     let shape = inputs.shape;
     assert_eq!(
@@ -250,7 +270,7 @@ pub fn causal_conv_silu_backward(inputs: &ConvInputs, grad_y: &[f32]) -> ConvGra
         .enumerate()
         .map(|(batch, grad_x)| {
             let grad_y_batch = &grad_y[batch * sequence..(batch + 1) * sequence];
-            backward_element(inputs, batch, grad_y_batch, grad_x)
+            backward_element(simd, inputs, batch, grad_y_batch, grad_x)
         })
         .collect();
     for partial in partials {

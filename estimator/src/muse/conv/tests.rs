@@ -6,7 +6,10 @@ use burn::tensor::{Device, Tensor, TensorData, s};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::kernel::{ConvInputs, ConvShape, causal_conv_silu};
+use super::kernel::{
+    ConvInputs, ConvShape, causal_conv_silu, causal_conv_silu_backward_on, causal_conv_silu_on,
+};
+use crate::muse::simd::Simd;
 
 /// Random inputs: `x` in (-2, 2), taps in (-1, 1), bias in (-1, 1), so that
 /// the SiLU sees both signs and its saturated tails.
@@ -192,5 +195,22 @@ fn op_gradients_match_autodiff_of_the_tensor_op_convolution() {
             .map(|(f, t)| (f - t).abs() / t.abs().max(1e-2))
             .fold(0.0, f32::max);
         assert!(worst < 1e-4, "{name}: worst relative difference {worst:e}");
+    }
+}
+
+#[test]
+fn every_simd_level_gives_the_same_bits() {
+    let conv = RandomConv::new(SHAPE, 6);
+    let grad_y = RandomConv::new(SHAPE, 7).values[0].clone();
+    let baseline_y = causal_conv_silu_on(Simd::Baseline, &conv.inputs());
+    let baseline = causal_conv_silu_backward_on(Simd::Baseline, &conv.inputs(), &grad_y);
+    let bits = |values: &[f32]| values.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    for simd in Simd::available() {
+        let y = causal_conv_silu_on(simd, &conv.inputs());
+        let grads = causal_conv_silu_backward_on(simd, &conv.inputs(), &grad_y);
+        assert_eq!(bits(&y), bits(&baseline_y), "{simd:?}: y");
+        assert_eq!(bits(&grads.x), bits(&baseline.x), "{simd:?}: x");
+        assert_eq!(bits(&grads.weight), bits(&baseline.weight), "{simd:?}: w");
+        assert_eq!(bits(&grads.bias), bits(&baseline.bias), "{simd:?}: bias");
     }
 }

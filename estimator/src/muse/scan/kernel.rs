@@ -30,6 +30,8 @@
 
 use rayon::prelude::*;
 
+use crate::muse::simd::{Simd, with_simd};
+
 /// Sizes of one selective scan.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ScanShape {
@@ -229,42 +231,9 @@ fn lane_sum(len: usize, mut values: impl FnMut(usize) -> f32) -> f32 {
     lanes.iter().sum::<f32>() + tail
 }
 
-/// Runs `$body` compiled for the widest vectors the CPU has, checked at run
-/// time so that one binary runs on any x86-64: AVX-512 (16 lanes), else
-/// AVX2 and FMA (8), else the baseline target (4). `$body` must be
-/// `#[inline(always)]`, with everything hot it calls, so that it is
-/// compiled inside each of these functions.
-macro_rules! with_best_simd {
-    ($avx2:ident, $body:ident, ($($arg:ident: $ty:ty),*) -> $ret:ty) => {{
-        #[cfg(target_arch = "x86_64")]
-        #[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
-        unsafe fn avx512($($arg: $ty),*) -> $ret {
-            $body($($arg),*)
-        }
-        #[cfg(target_arch = "x86_64")]
-        #[target_feature(enable = "avx2,fma")]
-        unsafe fn $avx2($($arg: $ty),*) -> $ret {
-            $body($($arg),*)
-        }
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512vl") {
-            // SAFETY: the CPU has AVX-512F and VL (and so AVX2 and FMA),
-            // checked just above.
-            return unsafe { avx512($($arg),*) };
-        }
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-            // SAFETY: the CPU has AVX2 and FMA, checked just above.
-            return unsafe { $avx2($($arg),*) };
-        }
-        $body($($arg),*)
-    }};
-}
-pub(crate) use with_best_simd;
-
 /// Runs the scan of one batch element, writing its `y`.
-fn scan_element(inputs: &ScanInputs, batch: usize, y: &mut [f32]) {
-    with_best_simd!(scan_element_avx2, scan_element_body, (inputs: &ScanInputs, batch: usize, y: &mut [f32]) -> ())
+fn scan_element(simd: Simd, inputs: &ScanInputs, batch: usize, y: &mut [f32]) {
+    with_simd!(simd, scan_element_body, (inputs: &ScanInputs, batch: usize, y: &mut [f32]) -> ())
 }
 
 /// The forward keeps the state channel-major, `[state][channels]`, so that
@@ -365,11 +334,18 @@ fn element_states(inputs: &ScanInputs, batch: usize, a_by_state: &[f32], history
     }
 }
 
-/// The scan's output `y`, `[batch, length, channels]`.
+/// The scan's output `y`, `[batch, length, channels]`, on the widest
+/// [`Simd`] level the CPU runs.
 ///
 /// # Panics
 /// When a slice's length does not match `inputs.shape`.
 pub fn selective_scan(inputs: &ScanInputs) -> Vec<f32> {
+    selective_scan_on(Simd::best(), inputs)
+}
+
+/// [`selective_scan`] on `simd` (or the widest level below it the CPU
+/// runs).
+pub fn selective_scan_on(simd: Simd, inputs: &ScanInputs) -> Vec<f32> {
     inputs.check();
     let ScanShape {
         length, channels, ..
@@ -380,7 +356,7 @@ pub fn selective_scan(inputs: &ScanInputs) -> Vec<f32> {
     }
     y.par_chunks_mut(length * channels)
         .enumerate()
-        .for_each(|(batch, y_batch)| scan_element(inputs, batch, y_batch));
+        .for_each(|(batch, y_batch)| scan_element(simd, inputs, batch, y_batch));
     y
 }
 
@@ -397,12 +373,13 @@ struct ElementGradients<'a> {
 /// Backward of one batch element by reverse-mode through the recurrence;
 /// returns its contributions to `dA` and `dD`.
 fn backward_element(
+    simd: Simd,
     inputs: &ScanInputs,
     batch: usize,
     grad_y: &[f32],
     grads: ElementGradients,
 ) -> (Vec<f32>, Vec<f32>) {
-    with_best_simd!(backward_element_avx2, backward_element_body, (inputs: &ScanInputs, batch: usize, grad_y: &[f32], grads: ElementGradients) -> (Vec<f32>, Vec<f32>))
+    with_simd!(simd, backward_element_body, (inputs: &ScanInputs, batch: usize, grad_y: &[f32], grads: ElementGradients) -> (Vec<f32>, Vec<f32>))
 }
 
 /// State-major, as the forward: at each step, backwards, the loops over
@@ -523,11 +500,22 @@ fn backward_element_body(
 }
 
 /// Gradients of a loss with respect to every input, given `grad_y` =
-/// d loss / d y (`[batch, length, channels]`).
+/// d loss / d y (`[batch, length, channels]`), on the widest [`Simd`] level
+/// the CPU runs.
 ///
 /// # Panics
 /// When a slice's length does not match `inputs.shape`.
 pub fn selective_scan_backward(inputs: &ScanInputs, grad_y: &[f32]) -> ScanGradients {
+    selective_scan_backward_on(Simd::best(), inputs, grad_y)
+}
+
+/// [`selective_scan_backward`] on `simd` (or the widest level below it the
+/// CPU runs).
+pub fn selective_scan_backward_on(
+    simd: Simd,
+    inputs: &ScanInputs,
+    grad_y: &[f32],
+) -> ScanGradients {
     inputs.check();
     let shape = inputs.shape;
     assert_eq!(
@@ -567,6 +555,7 @@ pub fn selective_scan_backward(inputs: &ScanInputs, grad_y: &[f32]) -> ScanGradi
         .map(|(batch, ((((u, delta), b), c), z))| {
             let grad_y_batch = &grad_y[batch * sequence..(batch + 1) * sequence];
             backward_element(
+                simd,
                 inputs,
                 batch,
                 grad_y_batch,

@@ -7,8 +7,10 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::kernel::{
-    ScanInputs, ScanShape, selective_scan, selective_scan_backward, selective_scan_reference,
+    ScanInputs, ScanShape, selective_scan, selective_scan_backward, selective_scan_backward_on,
+    selective_scan_on, selective_scan_reference,
 };
+use crate::muse::simd::Simd;
 
 /// Random scan inputs in Mamba's ranges: raw `delta` in (-7, 0) (steps
 /// `softplus(delta)` from 9e-4 to 0.69), `A` in
@@ -313,4 +315,37 @@ fn burn_op_runs_the_kernel_forward_and_backward() {
     let expected = selective_scan_backward(&scan.inputs(), &vec![1.0; shape.sequence_len()]);
     assert_eq!(values(u_t.grad(&grads).expect("grad u")), expected.u);
     assert_eq!(values(a_t.grad(&grads).expect("grad A")), expected.a);
+}
+
+#[test]
+fn every_simd_level_gives_the_same_bits() {
+    // 37 channels: the 4-, 8- and 16-lane loops all run their tails.
+    let shape = ScanShape {
+        channels: 37,
+        ..SHAPE
+    };
+    let scan = RandomScan::new(shape, 6);
+    let grad_y = RandomScan::new(shape, 7).values[0].clone();
+    let baseline = (
+        selective_scan_on(Simd::Baseline, &scan.inputs()),
+        selective_scan_backward_on(Simd::Baseline, &scan.inputs(), &grad_y),
+    );
+    for simd in Simd::available() {
+        let y = selective_scan_on(simd, &scan.inputs());
+        let grads = selective_scan_backward_on(simd, &scan.inputs(), &grad_y);
+        let bits = |values: &[f32]| values.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&y), bits(&baseline.0), "{simd:?}: y");
+        let pairs = [
+            (&grads.u, &baseline.1.u),
+            (&grads.delta, &baseline.1.delta),
+            (&grads.a, &baseline.1.a),
+            (&grads.b, &baseline.1.b),
+            (&grads.c, &baseline.1.c),
+            (&grads.d, &baseline.1.d),
+            (&grads.z, &baseline.1.z),
+        ];
+        for (k, (got, expected)) in pairs.into_iter().enumerate() {
+            assert_eq!(bits(got), bits(expected), "{simd:?}: gradient {k}");
+        }
+    }
 }
