@@ -546,6 +546,7 @@ mod tests {
     use crate::muse::mamba::MambaConfig;
     use crate::muse::model::{Modalities, ModelSpec, MuseMode};
     use crate::muse::predict::MuseEstimator;
+    use crate::muse::scan::kernel::worst_activation_errors;
     use crate::muse::synthetic::mis_scaled_flight;
     use crate::muse::window::{Window, cut_window};
     use burn::nn::Initializer;
@@ -636,22 +637,13 @@ mod tests {
 
     #[test]
     fn activations_match_their_definitions_in_f64() {
-        let mut worst = [0.0f64; 2];
-        for k in -6000..=6000 {
-            let x = k as f32 * 0.005;
-            let v = f64::from(x);
-            let expected = [
-                v / (1.0 + (-v).exp()),
-                0.5 * v * (1.0 + erf_by_simpson(v / std::f64::consts::SQRT_2)),
-            ];
-            for (worst, (got, expected)) in worst
-                .iter_mut()
-                .zip([silu(x), gelu(x)].into_iter().zip(expected))
-            {
-                let error = (f64::from(got) - expected).abs() / expected.abs().max(1.0);
-                *worst = worst.max(error);
-            }
-        }
+        let worst = worst_activation_errors(
+            [silu, gelu],
+            [
+                |v| v / (1.0 + (-v).exp()),
+                |v| 0.5 * v * (1.0 + erf_by_simpson(v / std::f64::consts::SQRT_2)),
+            ],
+        );
         assert!(
             worst.iter().all(|&e| e < 1e-6),
             "worst error relative to max(|f|, 1) of silu, gelu: {worst:?}"

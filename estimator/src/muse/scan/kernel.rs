@@ -617,6 +617,27 @@ pub fn selective_scan_reference(inputs: &ScanInputs) -> Vec<f64> {
     y
 }
 
+/// The worst error of each activation against its `f64` definition over
+/// [-30, 30] in steps of 0.005, relative to `max(|f|, 1)`: how the
+/// kernel's and the stream's activations are checked.
+#[cfg(test)]
+pub(crate) fn worst_activation_errors<const N: usize>(
+    activations: [fn(f32) -> f32; N],
+    definitions: [fn(f64) -> f64; N],
+) -> [f64; N] {
+    let mut worst = [0.0f64; N];
+    for k in -6000..=6000 {
+        let x = k as f32 * 0.005;
+        for ((worst, activation), definition) in worst.iter_mut().zip(activations).zip(definitions)
+        {
+            let expected = definition(f64::from(x));
+            let error = (f64::from(activation(x)) - expected).abs() / expected.abs().max(1.0);
+            *worst = worst.max(error);
+        }
+    }
+    worst
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -637,22 +658,13 @@ mod tests {
 
     #[test]
     fn softplus_and_sigmoid_match_their_definitions_in_f64() {
-        let mut worst = [0.0f64; 2];
-        for k in -6000..=6000 {
-            let x = k as f32 * 0.005;
-            let v = f64::from(x);
-            let expected = [
-                v.max(0.0) + (-v.abs()).exp().ln_1p(),
-                1.0 / (1.0 + (-v).exp()),
-            ];
-            for (worst, (got, expected)) in worst
-                .iter_mut()
-                .zip([softplus(x), sigmoid(x)].into_iter().zip(expected))
-            {
-                let error = (f64::from(got) - expected).abs() / expected.abs().max(1.0);
-                *worst = worst.max(error);
-            }
-        }
+        let worst = worst_activation_errors(
+            [softplus, sigmoid],
+            [
+                |v| v.max(0.0) + (-v.abs()).exp().ln_1p(),
+                |v| 1.0 / (1.0 + (-v).exp()),
+            ],
+        );
         assert!(
             worst.iter().all(|&e| e < 1e-6),
             "worst error relative to max(|f|, 1) of softplus, sigmoid: {worst:?}"
