@@ -3,8 +3,8 @@
 //! the fused scan of [`super::scan`].
 //!
 //! One mixer: `in_proj` splits into `x` and the gate `z`; `x` goes through a
-//! depthwise causal conv1d (kernel 4) and SiLU (one op), then `x_proj` gives the
-//! step-size rank vector and the per-step `B`, `C`; `delta =
+//! depthwise causal conv1d (kernel 4) and SiLU (one op), then `x_proj`
+//! gives the step-size rank vector and the per-step `B`, `C`; `delta =
 //! softplus(dt_proj(.))` (the softplus inside the scan's kernel, as in
 //! Mamba's); the selective scan runs with `A = -exp(A_log)`
 //! and skip `D`; its output is gated by `SiLU(z)` (also in the kernel) and

@@ -4,12 +4,13 @@
 //! `<= i` only, and Mamba is a recurrence: each block keeps its last three
 //! convolution inputs and its scan state `h`. [`MuseStream`] holds those
 //! states and runs the network in plain `f32` loops over the trained
-//! weights (copied out of the burn module once; compiled for AVX2 and FMA
-//! when the CPU has them), so an update costs three tokens through the
-//! network instead of a whole window. Products accumulate with `mul_add`,
-//! one instruction in the FMA build (a library call on a CPU without FMA,
-//! several times slower), and the hot paths are loops, not closures: a
-//! closure is compiled on its own, without the caller's AVX2 and FMA. The
+//! weights (copied out of the burn module once; compiled for the widest
+//! [`super::simd`] level the CPU has), so an update costs three tokens
+//! through the network instead of a whole window. Products accumulate with
+//! `mul_add`, one instruction in the FMA builds (a library call on a CPU
+//! without FMA, several times slower), and the hot paths are loops, not
+//! closures: a closure is compiled on its own, without the caller's AVX2
+//! and FMA. The
 //! frame's tokens go through each block together: a token's projections
 //! do not depend on the tokens beside it in the same block, only its
 //! convolution and scan do, so each weight matrix is read once a frame

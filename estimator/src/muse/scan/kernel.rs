@@ -158,8 +158,8 @@ impl ScanInputs<'_> {
 /// the state loop vectorises (the scan spends most of its time here):
 /// `x = k ln 2 + r` with `|r| <= ln 2 / 2`, `e^r` by its degree-6 Taylor
 /// polynomial (truncation below 1.2e-7 relative) in Horner's form with
-/// fused multiply-adds (one instruction each in the AVX2/FMA build, a
-/// library call in the baseline one), `2^k` by the exponent bits. `k` is
+/// fused multiply-adds (one instruction each at the AVX2 and AVX-512
+/// levels, a library call at the baseline one), `2^k` by the exponent bits. `k` is
 /// rounded by adding and subtracting `1.5 * 2^23`, which needs no rounding
 /// instruction (SSE2 has none). Inputs below -87 (results under f32's
 /// normal range) return `exp(-87)`, about 1.6e-38, which is zero for the
