@@ -311,19 +311,20 @@ pub fn bench_scan(batch: usize, repeats: usize) -> Result<()> {
         d: &d,
         z: &z,
     };
-    let time = |work: &dyn Fn()| median_wall_s(repeats, work);
-    let forward_s = time(&|| {
+    let forward_s = median_wall_s(repeats, &|| {
         std::hint::black_box(selective_scan(&inputs));
     });
-    let backward_s = time(&|| {
+    let backward_s = median_wall_s(repeats, &|| {
         std::hint::black_box(selective_scan_backward(&inputs, &grad_y));
     });
     let threads = rayon::current_num_threads();
     let per_element_ns =
         |wall_s: f64| 1e9 * wall_s * threads as f64 / (sequence * shape.state) as f64;
     println!(
-        "selective scan (batch {batch}, {} tokens, 256 channels, 16 states, {threads} rayon threads, median of {}): forward {:.1} ms ({:.2} ns per state element and core), backward {:.1} ms ({:.2} ns)",
+        "selective scan (batch {batch}, {} tokens, {} channels, {} states, {threads} rayon threads, median of {}): forward {:.1} ms ({:.2} ns per state element and core), backward {:.1} ms ({:.2} ns)",
         shape.length,
+        shape.channels,
+        shape.state,
         repeats.max(1),
         1e3 * forward_s,
         per_element_ns(forward_s),
