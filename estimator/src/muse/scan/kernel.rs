@@ -212,22 +212,27 @@ pub(crate) fn softplus(x: f32) -> f32 {
     x.max(0.0) + ln_1p_unit(exp_nonpositive(-x.abs()))
 }
 
-/// Lanes of the partial sums of [`lane_sum`]: sums are kept per lane and
+/// Lanes of the partial sums of [`lane_dot`]: sums are kept per lane and
 /// added at the end, so that the compiler can vectorise them (it may not
-/// reorder a single f32 sum).
-const LANES: usize = 8;
+/// reorder a single f32 sum); one AVX-512 register, two AVX2 ones.
+const LANES: usize = 16;
 
-/// `sum_n values(n)` over `0..len`, in [`LANES`] partial sums.
+/// `sum_d a[d] * b[d]` in [`LANES`] partial sums (fused multiply-adds), in
+/// the same order at every SIMD level.
 #[inline(always)]
-fn lane_sum(len: usize, mut values: impl FnMut(usize) -> f32) -> f32 {
+fn lane_dot(a: &[f32], b: &[f32]) -> f32 {
+    let (a_chunks, b_chunks) = (a.chunks_exact(LANES), b.chunks_exact(LANES));
+    let tail = a_chunks
+        .remainder()
+        .iter()
+        .zip(b_chunks.remainder())
+        .fold(0.0f32, |sum, (x, y)| x.mul_add(*y, sum));
     let mut lanes = [0.0f32; LANES];
-    let full = len - len % LANES;
-    for base in (0..full).step_by(LANES) {
-        for (lane, sum) in lanes.iter_mut().enumerate() {
-            *sum += values(base + lane);
+    for (a_chunk, b_chunk) in a_chunks.zip(b_chunks) {
+        for ((sum, x), y) in lanes.iter_mut().zip(a_chunk).zip(b_chunk) {
+            *sum = x.mul_add(*y, *sum);
         }
     }
-    let tail: f32 = (full..len).map(&mut values).sum();
     lanes.iter().sum::<f32>() + tail
 }
 
@@ -371,15 +376,19 @@ struct ElementGradients<'a> {
 }
 
 /// Backward of one batch element by reverse-mode through the recurrence;
-/// returns its contributions to `dA` and `dD`.
+/// returns its contributions to `dA` and `dD`. `history` is scratch for
+/// the recomputed states, `length * channels * state` long (a worker's,
+/// reused across its batch elements: it is several MB, and fresh pages
+/// each time cost their zeroing by the kernel).
 fn backward_element(
     simd: Simd,
     inputs: &ScanInputs,
     batch: usize,
     grad_y: &[f32],
     grads: ElementGradients,
+    history: &mut [f32],
 ) -> (Vec<f32>, Vec<f32>) {
-    with_simd!(simd, backward_element_body, (inputs: &ScanInputs, batch: usize, grad_y: &[f32], grads: ElementGradients) -> (Vec<f32>, Vec<f32>))
+    with_simd!(simd, backward_element_body, (inputs: &ScanInputs, batch: usize, grad_y: &[f32], grads: ElementGradients, history: &mut [f32]) -> (Vec<f32>, Vec<f32>))
 }
 
 /// State-major, as the forward: at each step, backwards, the loops over
@@ -393,6 +402,7 @@ fn backward_element_body(
     batch: usize,
     grad_y: &[f32],
     grads: ElementGradients,
+    history: &mut [f32],
 ) -> (Vec<f32>, Vec<f32>) {
     let ScanShape {
         length,
@@ -403,8 +413,7 @@ fn backward_element_body(
     let ElementInputs { u, delta, b, c, z } = inputs.element(batch);
     let a_by_state = transpose(inputs.a, state);
     let step = channels * state;
-    let mut history = vec![0.0f32; length * step];
-    element_states(inputs, batch, &a_by_state, &mut history);
+    element_states(inputs, batch, &a_by_state, history);
 
     let mut grad_a = vec![0.0f32; step];
     let mut grad_d = vec![0.0f32; channels];
@@ -415,7 +424,8 @@ fn backward_element_body(
     let mut grad_u_t = vec![0.0f32; channels];
     let mut dt = vec![0.0f32; channels];
     let mut delta_u = vec![0.0f32; channels];
-    let mut b_terms = vec![0.0f32; channels];
+    // d loss / d h[t, n, .] before the decay, for `dB`.
+    let mut g_n = vec![0.0f32; channels];
     let mut ungated = vec![0.0f32; channels];
     let mut gy = vec![0.0f32; channels];
     for t in (0..length).rev() {
@@ -466,7 +476,7 @@ fn backward_element_body(
                 &a_by_state[span.clone()],
             );
             let (grad_a_n, grad_h_n) = (&mut grad_a[span.clone()], &mut grad_h[span]);
-            grads.c[t * state + n] = lane_sum(channels, |d| gy[d] * h[d]);
+            grads.c[t * state + n] = lane_dot(&gy, h);
             for d in 0..channels {
                 // dL/dh[t, n, d]: from later steps and from y[t, d].
                 let g = grad_h_n[d] + gy[d] * c_n;
@@ -476,9 +486,9 @@ fn backward_element_body(
                 grad_h_n[d] = g * decay;
                 grad_delta_t[d] += g * (decayed * a_n[d] + b_n * x[d]);
                 grad_u_t[d] += g * b_n;
-                b_terms[d] = g * delta_u[d];
+                g_n[d] = g;
             }
-            grads.b[t * state + n] = lane_sum(channels, |d| b_terms[d]);
+            grads.b[t * state + n] = lane_dot(&g_n, &delta_u);
         }
         // d softplus(delta) / d delta = sigmoid(delta).
         for ((grad_delta, sum), raw) in grads.delta[row.clone()]
@@ -552,16 +562,20 @@ pub fn selective_scan_backward_on(
         .zip(grad_c.par_chunks_mut(matrix.max(1)))
         .zip(grad_z.par_chunks_mut(sequence))
         .enumerate()
-        .map(|(batch, ((((u, delta), b), c), z))| {
-            let grad_y_batch = &grad_y[batch * sequence..(batch + 1) * sequence];
-            backward_element(
-                simd,
-                inputs,
-                batch,
-                grad_y_batch,
-                ElementGradients { u, delta, b, c, z },
-            )
-        })
+        .map_init(
+            || vec![0.0f32; sequence * shape.state],
+            |history, (batch, ((((u, delta), b), c), z))| {
+                let grad_y_batch = &grad_y[batch * sequence..(batch + 1) * sequence];
+                backward_element(
+                    simd,
+                    inputs,
+                    batch,
+                    grad_y_batch,
+                    ElementGradients { u, delta, b, c, z },
+                    history,
+                )
+            },
+        )
         .collect();
     for (partial_a, partial_d) in partials {
         grad_a
