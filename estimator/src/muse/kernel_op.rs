@@ -14,7 +14,7 @@ use burn::tensor::{Shape, TensorData};
 
 /// An `f32` Flex tensor's values in row-major order: borrowed when the
 /// tensor is contiguous (most are), else copied once into that order (a
-/// slice of a wider tensor, as the gate `z` of `in_proj`'s output). Copying
+/// slice or a transposed view). Copying
 /// every input out and back (twice: a clone and a vector) was a tenth of a
 /// training step.
 ///

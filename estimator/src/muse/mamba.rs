@@ -16,6 +16,7 @@
 
 use burn::module::{Module, Param};
 use burn::nn::{Linear, LinearConfig, RmsNorm, RmsNormConfig};
+use burn::tensor::module::linear;
 use burn::tensor::{Device, Distribution, Int, Tensor, s};
 use serde::{Deserialize, Serialize};
 
@@ -151,9 +152,13 @@ pub struct MambaBlock {
 impl MambaBlock {
     fn mixer(&self, hidden: Tensor<3>) -> Tensor<3> {
         let inner = self.inner;
-        let projected = self.in_proj.forward(hidden);
-        let x = projected.clone().slice(s![.., .., 0..inner]);
-        let z = projected.slice(s![.., .., inner..2 * inner]);
+        // `in_proj` as two products with the halves of its weight, so that
+        // `x` and `z` come out contiguous: slices of one product would be
+        // copied out by the kernels, and their backward would write each
+        // gradient into a zeroed tensor of both halves.
+        let weight = self.in_proj.weight.val();
+        let x = linear(hidden.clone(), weight.clone().slice(s![.., 0..inner]), None);
+        let z = linear(hidden, weight.slice(s![.., inner..2 * inner]), None);
         let x = causal_conv_silu(x, self.conv_weight.val(), self.conv_bias.val());
         let parameters = self.x_proj.forward(x.clone());
         let (rank, state) = (self.dt_rank, self.state);
