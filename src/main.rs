@@ -25,6 +25,22 @@ use muse_scenarios::scenario::{BUILTIN, DEFAULT_SCENARIO, Scenario, builtin};
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
+/// `mi_option_purge_delay` of mimalloc 3's `mi_option_t` (`mimalloc.h`;
+/// the Rust binding names no constant for it): how long freed memory waits
+/// before it goes back to the kernel, in ms, -1 for never.
+const MI_OPTION_PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
+
+/// Keeps freed memory in the process: with mimalloc's default 10 ms delay,
+/// the buffers one training step frees are handed back before the next
+/// step allocates them again, and the kernel faults in and zeroes them
+/// anew (`muse bench train`: 45 000 page faults a run, 644 with this; the
+/// peak memory grows from 470 to 500 MB).
+fn keep_freed_memory() {
+    // SAFETY: sets a plain integer option of the allocator; mimalloc reads
+    // it when it next purges.
+    unsafe { libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, -1) };
+}
+
 /// Simulation-driven stress-testing harness for learned uncertainty in
 /// visual-inertial odometry.
 #[derive(Parser)]
@@ -268,6 +284,7 @@ fn main() -> ExitCode {
         // SAFETY: the first statement of `main`, before any thread exists.
         unsafe { std::env::set_var("XDG_RUNTIME_DIR", std::env::temp_dir()) };
     }
+    keep_freed_memory();
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Generate(args) => run_generate(args),
