@@ -27,14 +27,15 @@ static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 /// `mi_option_purge_delay` of mimalloc 3's `mi_option_t` (`mimalloc.h`;
 /// the Rust binding names no constant for it): how long freed memory waits
-/// before it goes back to the kernel, in ms, -1 for never.
+/// before it goes back to the kernel, in ms, -1 for never (1000 by
+/// default, `options.c`).
 const MI_OPTION_PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
 
-/// Keeps freed memory in the process: with mimalloc's default 10 ms delay,
-/// the buffers one training step frees are handed back before the next
-/// step allocates them again, and the kernel faults in and zeroes them
-/// anew (`muse bench train`: 45 000 page faults a run, 644 with this; the
-/// peak memory grows from 470 to 500 MB).
+/// Keeps freed memory in the process: with mimalloc's default delay of a
+/// second, the buffers one training step frees are handed back before the
+/// next step allocates them again, and the kernel faults in and zeroes
+/// them anew (`muse bench train`: 45 000 page faults a run, 644 with this;
+/// the peak memory grows from 470 to 500 MB).
 fn keep_freed_memory() {
     // SAFETY: sets a plain integer option of the allocator; mimalloc reads
     // it when it next purges.
@@ -315,5 +316,21 @@ fn main() -> ExitCode {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn purge_delay_option_is_mimallocs_and_is_set_to_never() {
+        // SAFETY: reads and sets plain integer options of the allocator.
+        let get = || unsafe { libmimalloc_sys::mi_option_get(MI_OPTION_PURGE_DELAY) };
+        // mimalloc's default for the purge delay; another index would name
+        // another option, with another default.
+        assert_eq!(get(), 1000);
+        keep_freed_memory();
+        assert_eq!(get(), -1);
     }
 }
