@@ -30,7 +30,7 @@ use muse_estimator::muse::flight::{
 use muse_estimator::muse::model::{CovarianceBase, Modalities, ModelSpec, MuseMode, TokenLayout};
 use muse_estimator::muse::predict::{CorrectedPose, MuseEstimator, correct_flight};
 use muse_estimator::muse::train::{
-    ModelDir, TrainOptions, TrainProgress, TrainingState, read_json, train,
+    ModelDir, TrainOptions, TrainProgress, TrainingState, read_json, recalibrate, train,
 };
 use muse_estimator::muse::window::{ImageInput, ImuInput, StreamInputs, WINDOW_FRAMES};
 use muse_estimator::vio::odometry::VioParams;
@@ -324,6 +324,50 @@ pub fn run_train_command(args: &TrainArgs) -> Result<()> {
         started.elapsed().as_secs_f64() / 60.0,
         state.best_validation_loss,
         args.out.display()
+    );
+    Ok(())
+}
+
+#[derive(Args)]
+pub struct RecalibrateArgs {
+    /// Model folder written by `muse train`.
+    #[arg(long, value_name = "MODEL_DIR")]
+    model: PathBuf,
+    /// The dataset it was trained on (`muse dataset`): its validation
+    /// flights, as `training.json` names them, are used.
+    #[arg(long, value_name = "DS")]
+    data: PathBuf,
+}
+
+/// Refits a trained model's covariance scale on its validation flights
+/// (std scaling; opt-in: see the README for what it did to the shipped
+/// models).
+pub fn run_recalibrate_command(args: &RecalibrateArgs) -> Result<()> {
+    let dir = ModelDir::new(&args.model);
+    let state: TrainingState = read_json(&dir.state())?;
+    let before = MuseEstimator::load(&args.model)?
+        .config()
+        .normalisation
+        .covariance_scale;
+    let flights = read_dataset(&args.data)
+        .with_context(|| format!("reading the dataset {}", args.data.display()))?;
+    let mut validation = Vec::with_capacity(state.validation_flights.len());
+    for name in &state.validation_flights {
+        match flights.iter().find(|f| &f.name == name) {
+            Some(flight) => validation.push(flight),
+            None => bail!(
+                "{}: no flight {name}, a validation flight of {}",
+                args.data.display(),
+                dir.state().display()
+            ),
+        }
+    }
+    let scale = recalibrate(&dir, &validation)
+        .with_context(|| format!("recalibrating {}", args.model.display()))?;
+    println!(
+        "covariance scale {before:.4} -> {scale:.4}, fitted on the chunks of {}; written to {}",
+        state.validation_flights.join(", "),
+        dir.config().display()
     );
     Ok(())
 }

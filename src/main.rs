@@ -79,6 +79,9 @@ enum Command {
     Pretrain(pretrain_command::PretrainArgs),
     /// Train a MUSE model on a dataset (`muse dataset`), with checkpoints.
     Train(learning::TrainArgs),
+    /// Refit a trained model's covariance scale (std scaling) on the
+    /// validation flights of its dataset.
+    Recalibrate(learning::RecalibrateArgs),
     /// Run a MUSE model on a run folder or dataset: metrics of MUSE and its
     /// baselines on 100-frame chunks, corrected trajectories.
     Eval(learning::EvalArgs),
@@ -296,6 +299,7 @@ fn main() -> ExitCode {
         Command::Dataset(args) => learning::run_dataset_command(args),
         Command::Pretrain(args) => pretrain_command::run_pretrain_command(args),
         Command::Train(args) => learning::run_train_command(args),
+        Command::Recalibrate(args) => learning::run_recalibrate_command(args),
         Command::Eval(args) => learning::run_eval_command(args),
         Command::Bench { target } => match target {
             BenchTarget::Generate { scenario, repeats } => scenario

@@ -2,8 +2,9 @@
 //! dataset: two short flights train a model on the filter's covariance for
 //! one epoch into a model folder whose config records the switches,
 //! `--resume` carries it on for a second epoch, `muse eval` scores it on
-//! the dataset, and a bad switch value is refused before anything is
-//! written.
+//! the dataset, `muse recalibrate` fits its covariance scale on the
+//! validation flight (and refuses a dataset without it), and a bad switch
+//! value is refused before anything is written.
 
 mod common;
 
@@ -97,6 +98,51 @@ fn train_writes_a_resumable_model_that_eval_scores() {
     assert!(output.status.success(), "{report}");
     assert!(report.contains("| MUSE |"), "{report}");
     assert!(report.contains("| empirical covariance |"), "{report}");
+
+    let recalibrate = |data: &Path| {
+        muse(&[
+            "recalibrate",
+            "--model",
+            model.to_str().unwrap(),
+            "--data",
+            data.to_str().unwrap(),
+        ])
+    };
+    let scale = || {
+        json(&model.join("config.json"))["normalisation"]["covariance_scale"]
+            .as_f64()
+            .expect("covariance_scale in config.json")
+    };
+    assert_eq!(scale(), 1.0, "training leaves the covariances unscaled");
+    let output = recalibrate(&dataset);
+    assert!(output.status.success(), "{}", text(&output));
+    let fitted = scale();
+    assert!(fitted > 0.0 && fitted != 1.0, "scale {fitted}");
+    let output = recalibrate(&dataset);
+    assert!(output.status.success(), "{}", text(&output));
+    let refitted = scale();
+    assert!(
+        (refitted - fitted).abs() < 1e-6 * fitted,
+        "refitting moved the scale: {refitted} against {fitted}"
+    );
+    let without_validation = dir.path().join("ds_a");
+    let output = muse(&[
+        "dataset",
+        "--runs",
+        runs[0].to_str().unwrap(),
+        "--out",
+        without_validation.to_str().unwrap(),
+    ]);
+    assert!(output.status.success(), "{}", text(&output));
+    let output = recalibrate(&without_validation);
+    let report = text(&output);
+    assert!(!output.status.success(), "{report}");
+    assert!(report.contains("no flight circle_b"), "{report}");
+    assert_eq!(
+        scale(),
+        refitted,
+        "a refused recalibration leaves config.json"
+    );
 
     let refused = dir.path().join("refused");
     let output = muse(&[

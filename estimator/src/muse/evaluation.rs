@@ -18,8 +18,11 @@ use nalgebra::Matrix6;
 use serde::{Deserialize, Serialize};
 
 use super::flight::FlightRecord;
+#[cfg(doc)]
+use super::model::Normalisation;
 use super::predict::MuseEstimator;
 use super::window::{StreamInputs, WINDOW_FRAMES, Window, cut_window};
+use crate::metrics::nees::POSE_DOF;
 use crate::metrics::uncertainty::{
     CHUNK_STRIDE, EmpiricalGaussians, EmpiricalMean, FrameOutcome, Gaussian6, UncertaintyError,
     UncertaintyMetrics, chunk_starts,
@@ -122,6 +125,15 @@ pub fn score_methods(
             metrics: UncertaintyMetrics::evaluate(&fitted)?,
         });
     }
+    scores.push(MethodScore {
+        method: "MUSE",
+        metrics: UncertaintyMetrics::evaluate(&muse_outcomes(estimator, chunks))?,
+    });
+    Ok(scores)
+}
+
+/// MUSE's scored frames of each chunk, predicted 32 chunks at a time.
+fn muse_outcomes(estimator: &MuseEstimator, chunks: &[Window]) -> Vec<Vec<FrameOutcome>> {
     let mut muse = Vec::with_capacity(chunks.len());
     for group in chunks.chunks(32) {
         let refs: Vec<&Window> = group.iter().collect();
@@ -129,11 +141,22 @@ pub fn score_methods(
             muse.push(outcomes(window, |i| predictions[i]));
         }
     }
-    scores.push(MethodScore {
-        method: "MUSE",
-        metrics: UncertaintyMetrics::evaluate(&muse)?,
-    });
-    Ok(scores)
+    muse
+}
+
+/// The covariance scale ([`Normalisation::covariance_scale`]) under which
+/// MUSE's mean log-likelihood on `chunks` is highest: std scaling (Levi et
+/// al. 2022, who propose it to bring the ENCE down). Multiplying every
+/// covariance by `k` divides each NEES by `k` and adds `6 ln k` to each
+/// `-2 ln p`, so the best `k` is the mean NEES over the 6 degrees of
+/// freedom; the result is the estimator's current scale times that `k`
+/// (so fitting again on the same chunks returns it unchanged).
+pub fn fit_covariance_scale(
+    estimator: &MuseEstimator,
+    chunks: &[Window],
+) -> Result<f64, UncertaintyError> {
+    let metrics = UncertaintyMetrics::evaluate(&muse_outcomes(estimator, chunks))?;
+    Ok(estimator.config().normalisation.covariance_scale * metrics.mean_nees / POSE_DOF as f64)
 }
 
 /// A Markdown table of `scores`: RMSE (m), GEO (rad), LL, ENCE, mean NEES
@@ -158,4 +181,66 @@ pub fn markdown_table(scores: &[MethodScore]) -> String {
         ));
     }
     text
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::muse::inputs::fit_normalisation;
+    use crate::muse::model::{
+        CovarianceBase, Modalities, ModelSpec, MuseConfig, MuseMode, TokenLayout,
+    };
+    use crate::muse::synthetic::mis_scaled_flight;
+    use burn::tensor::Device;
+
+    #[test]
+    fn the_fitted_covariance_scale_maximises_the_likelihood_and_makes_the_nees_six() {
+        // An untrained free-base model predicts the training errors' second
+        // moment at every frame: too wide early in a chunk, too narrow late.
+        let inputs = StreamInputs::PRETRAINED;
+        let training = mis_scaled_flight("training", 300, 0.05, 0.002, 4);
+        let held_out = mis_scaled_flight("held out", 300, 0.08, 0.002, 5);
+        let windows = evaluation_chunks(&[&training], inputs);
+        let chunks = evaluation_chunks(&[&held_out], inputs);
+        let spec = ModelSpec {
+            mode: MuseMode::NonZeroMean,
+            layout: TokenLayout::Concatenated,
+            modalities: Modalities::ALL,
+            inputs,
+            covariance_base: CovarianceBase::Free,
+        };
+        let config = MuseConfig::paper(spec, fit_normalisation(&windows, inputs), "test".into());
+        let mut estimator = MuseEstimator::new(config.init(&Device::flex()), config);
+        let metrics = |estimator: &MuseEstimator| {
+            UncertaintyMetrics::evaluate(&muse_outcomes(estimator, &chunks)).expect("scored")
+        };
+        let unscaled = metrics(&estimator);
+        let scale = fit_covariance_scale(&estimator, &chunks).expect("fitted");
+        assert!(
+            (scale - unscaled.mean_nees / 6.0).abs() < 1e-12 && (scale - 1.0).abs() > 0.5,
+            "scale {scale}, NEES {}",
+            unscaled.mean_nees
+        );
+        let likelihood_at = |estimator: &mut MuseEstimator, k: f64| {
+            estimator.set_covariance_scale(k);
+            metrics(estimator).mean_log_likelihood
+        };
+        let best = likelihood_at(&mut estimator, scale);
+        for k in [0.8 * scale, 1.25 * scale, 1.0] {
+            let other = likelihood_at(&mut estimator, k);
+            assert!(best > other, "LL {best} at {scale}, {other} at {k}");
+        }
+        estimator.set_covariance_scale(scale);
+        let fitted = metrics(&estimator);
+        assert!(
+            (fitted.mean_nees - 6.0).abs() < 1e-9,
+            "NEES {}",
+            fitted.mean_nees
+        );
+        let refitted = fit_covariance_scale(&estimator, &chunks).expect("refitted");
+        assert!(
+            (refitted - scale).abs() < 1e-9 * scale,
+            "{refitted} against {scale}"
+        );
+    }
 }

@@ -50,7 +50,8 @@ fn column_moments<'a>(rows: impl Iterator<Item = &'a [f32]>, dim: usize) -> (Vec
 
 /// The normalisation of a training set: feature moments over every frame of
 /// `windows` (cut with `inputs`); the error scale and the L_geo precision
-/// over every frame but the anchors (whose error is zero by construction).
+/// over every frame but the anchors (whose error is zero by construction);
+/// no covariance scaling (fitted after training).
 ///
 /// # Panics
 /// When `windows` is empty (the trainer checks first).
@@ -94,6 +95,7 @@ pub fn fit_normalisation(windows: &[Window], inputs: StreamInputs) -> Normalisat
         odometry_std,
         target_scale,
         precision: precision.transpose().as_slice().to_vec(),
+        covariance_scale: 1.0,
     }
 }
 

@@ -137,6 +137,16 @@ pub struct Normalisation {
     /// The L_geo weighting `P` (DPC-Net): the inverse covariance of the
     /// normalised training errors, row-major 6x6.
     pub precision: Vec<f64>,
+    /// The factor `s` on every predicted covariance, `Sigma -> s Sigma`:
+    /// std scaling (Levi et al. 2022), fitted on the validation flights
+    /// after training ([`super::evaluation::fit_covariance_scale`]); 1 for
+    /// models saved before it existed.
+    #[serde(default = "unscaled")]
+    pub covariance_scale: f64,
+}
+
+fn unscaled() -> f64 {
+    1.0
 }
 
 impl Normalisation {
@@ -164,13 +174,14 @@ impl Normalisation {
 
     /// The Gaussian over `xi` in physical units (m, rad) of one frame's
     /// network outputs: the normalised mean (6) and LDL parameters (21),
-    /// with the covariance factor `factor` ([`Self::covariance_factor`]).
+    /// with the covariance factor `factor` ([`Self::covariance_factor`]),
+    /// the covariance multiplied by [`Self::covariance_scale`].
     pub fn physical_gaussian(&self, mean: &[f32], ldl: &[f32], factor: &Matrix6<f64>) -> Gaussian6 {
         let scale = Vector6::from(self.target_scale);
         let covariance = factor * covariance_from_ldl(ldl) * factor.transpose();
         Gaussian6 {
             mean: Vector6::from_fn(|k, _| f64::from(mean[k]) * scale[k]),
-            covariance: (covariance + covariance.transpose()) * 0.5,
+            covariance: (covariance + covariance.transpose()) * (0.5 * self.covariance_scale),
         }
     }
 }

@@ -50,6 +50,13 @@ impl MuseEstimator {
         &self.config
     }
 
+    /// Scales every covariance it predicts by `scale` from now on (in
+    /// place of the scale it was loaded with,
+    /// [`super::model::Normalisation::covariance_scale`]).
+    pub fn set_covariance_scale(&mut self, scale: f64) {
+        self.config.normalisation.covariance_scale = scale;
+    }
+
     /// The predicted Gaussian over each frame's error `xi` (`[rho; phi]`,
     /// m and rad, in the window's frame: see [`super::window`]) for each
     /// window.

@@ -11,6 +11,8 @@
 //! keyed by parameter ids, which [`ParamIds`] gives back to the loaded
 //! weights on resumption), `training.json` (the [`TrainingState`]) and
 //! `empirical.json` (the empirical-covariance baseline of the training set).
+//! [`recalibrate`] refits a trained model's covariance scale on flights of
+//! its choosing (`muse recalibrate`: the validation flights).
 //! Every file is written beside its final name and renamed into place, so a
 //! crash leaves the previous checkpoint whole.
 
@@ -27,12 +29,13 @@ use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::evaluation::EmpiricalCovariances;
+use super::evaluation::{EmpiricalCovariances, evaluation_chunks, fit_covariance_scale};
 use super::flight::FlightRecord;
 use super::inputs::{Batch, batch, fit_normalisation, precision_tensor};
 use super::loss::{Losses, losses};
 use super::model::{MODEL_FORMAT, ModelSpec, Muse, MuseConfig, MuseMode};
 use super::param_ids::ParamIds;
+use super::predict::MuseEstimator;
 use super::window::{StreamInputs, WINDOW_FRAMES, Window, cut_window, window_starts};
 
 /// Errors of training and of loading a model directory.
@@ -651,6 +654,22 @@ pub fn train(
         });
     }
     Ok(state)
+}
+
+/// Fits the covariance scale of the best weights in `dir` on the chunks of
+/// `validation_flights` ([`fit_covariance_scale`]) and writes it into
+/// `config.json`; returns it.
+pub fn recalibrate(
+    dir: &ModelDir,
+    validation_flights: &[&FlightRecord],
+) -> Result<f64, TrainError> {
+    let mut estimator = MuseEstimator::load(dir.path())?;
+    let chunks = evaluation_chunks(validation_flights, estimator.config().spec.inputs);
+    let scale =
+        fit_covariance_scale(&estimator, &chunks).map_err(|e| file_error(&dir.config(), e))?;
+    estimator.set_covariance_scale(scale);
+    write_json(&dir.config(), estimator.config())?;
+    Ok(scale)
 }
 
 #[cfg(test)]
