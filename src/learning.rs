@@ -16,13 +16,13 @@ use muse_estimator::formats::covariance::{
 };
 use muse_estimator::formats::trajectory_file::read_trajectory;
 use muse_estimator::formats::tum::write_tum;
-use muse_estimator::metrics::uncertainty::CHUNK_STRIDE;
+use muse_estimator::metrics::uncertainty::{CHUNK_STRIDE, ENCE_BINS};
 use muse_estimator::muse::dataset::{
     FlightEntry, MANIFEST_FILE, read_dataset, read_manifest, write_dataset,
 };
 use muse_estimator::muse::encoders::FeatureEncoders;
 use muse_estimator::muse::evaluation::{
-    EmpiricalCovariances, evaluation_chunks, markdown_table, score_methods,
+    EmpiricalCovariances, calibration_table, evaluation_chunks, markdown_table, score_methods,
 };
 use muse_estimator::muse::flight::{
     FlightRecord, FrameRecord, flight_name, load_flight, with_external_estimates,
@@ -34,6 +34,7 @@ use muse_estimator::muse::train::{
 };
 use muse_estimator::muse::window::{ImageInput, ImuInput, StreamInputs, WINDOW_FRAMES};
 use muse_estimator::vio::odometry::VioParams;
+use muse_reports::calibration_plot::{CalibrationSeries, write_calibration_svg};
 
 use crate::odometry::{load_params, write_atomically};
 
@@ -477,10 +478,11 @@ pub fn run_eval_command(args: &EvalArgs) -> Result<()> {
         score_methods(&estimator, empirical.as_ref(), &chunks).context("scoring the chunks")?;
     let faulted = chunks.iter().filter(|c| c.has_fault()).count();
     let table = format!(
-        "{} chunk(s) of {WINDOW_FRAMES} frames every {CHUNK_STRIDE} ({faulted} with a fault) from {} flight(s); anchor frames not scored\n\n{}",
+        "{} chunk(s) of {WINDOW_FRAMES} frames every {CHUNK_STRIDE} ({faulted} with a fault) from {} flight(s); anchor frames not scored\n\n{}\nThe ENCE bins (m plus rad; a ratio RMSE / RMV above 1 is over-confident):\n\n{}",
         chunks.len(),
         flights.len(),
-        markdown_table(&scores)
+        markdown_table(&scores),
+        calibration_table(&scores)
     );
     println!("{table}");
     if let Some(out) = &args.out {
@@ -492,8 +494,30 @@ pub fn run_eval_command(args: &EvalArgs) -> Result<()> {
         write_atomically(&metrics, |path| {
             std::fs::write(path, &table).with_context(|| format!("writing {}", metrics.display()))
         })?;
+        let diagram = out.join("calibration.svg");
+        let labels: Vec<String> = scores
+            .iter()
+            .map(|s| format!("{} (ENCE {:.3})", s.method, s.metrics.ence))
+            .collect();
+        let series: Vec<CalibrationSeries> = scores
+            .iter()
+            .zip(&labels)
+            .map(|(score, label)| CalibrationSeries {
+                label,
+                bins: &score.metrics.calibration_bins,
+            })
+            .collect();
+        let title = format!(
+            "{} chunks of {} flight(s): RMSE against RMV in the {ENCE_BINS} ENCE bins",
+            chunks.len(),
+            flights.len()
+        );
+        write_atomically(&diagram, |path| {
+            write_calibration_svg(path, &title, &series)
+                .with_context(|| format!("drawing {}", diagram.display()))
+        })?;
         println!(
-            "wrote corrected trajectories, covariances and metrics.md to {}",
+            "wrote corrected trajectories, covariances, metrics.md and calibration.svg (reliability diagram) to {}",
             out.display()
         );
     }

@@ -1,10 +1,10 @@
 //! `muse eval` as a plugin user runs it: another VIO's poses and
 //! covariances on a run (here `muse vio`'s files, read back as any VIO's)
 //! are corrected by the shipped model into a TUM trajectory and a
-//! covariance file, with the metrics table; the same poses without their
-//! covariances are refused (the model corrects the VIO's covariance), and
-//! so is a model trained on other encoders' features, naming both
-//! fingerprints.
+//! covariance file, with the metrics table and the reliability diagram;
+//! the same poses without their covariances are refused (the model
+//! corrects the VIO's covariance), and so is a model trained on other
+//! encoders' features, naming both fingerprints.
 
 mod common;
 
@@ -105,7 +105,22 @@ fn eval_corrects_an_external_vio_and_refuses_a_model_of_other_encoders() {
             c.timestamp_ns
         );
     }
-    assert!(out.join("metrics.md").exists());
+    let metrics = std::fs::read_to_string(out.join("metrics.md")).unwrap();
+    assert!(metrics.contains("| MUSE |"), "{metrics}");
+    assert!(metrics.contains("MUSE RMV / RMSE (ratio) |"), "{metrics}");
+    let bins = metrics.lines().filter(|l| l.starts_with("| 10 |")).count();
+    assert_eq!(bins, 1, "the tenth ENCE bin's row: {metrics}");
+    let diagram = std::fs::read_to_string(out.join("calibration.svg")).unwrap();
+    for method in [
+        "MUSE (ENCE",
+        "raw VIO + filter covariance (ENCE",
+        "empirical covariance (ENCE",
+    ] {
+        assert!(
+            diagram.contains(method),
+            "{method} missing from the diagram"
+        );
+    }
 
     // The shipped model predicts its covariance relative to the VIO's: the
     // same poses without their covariances are refused, nothing written.

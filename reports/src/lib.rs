@@ -1,5 +1,29 @@
 //! Tables and plots from run and sweep results.
 //!
 //! - [`trajectory_plot`]: top view and altitude of trajectories, as SVG.
+//! - [`calibration_plot`]: reliability diagrams of predicted uncertainty,
+//!   as SVG.
 
+pub mod calibration_plot;
 pub mod trajectory_plot;
+
+use plotters::style::RGBColor;
+
+/// Errors while drawing.
+#[derive(Debug, thiserror::Error)]
+pub enum PlotError {
+    /// Nothing to draw (no poses, no bins with positive values).
+    #[error("nothing to plot")]
+    Empty,
+    /// The drawing backend failed (e.g. the file could not be written).
+    #[error("cannot draw {path}: {message}")]
+    Draw { path: String, message: String },
+}
+
+/// The series colours, in order (matplotlib's first four).
+const COLORS: [RGBColor; 4] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+];

@@ -7,6 +7,8 @@ use plotters::prelude::*;
 
 use muse_estimator::data::PoseStamped;
 
+use crate::{COLORS, PlotError};
+
 /// One named trajectory to draw.
 pub struct Series<'a> {
     /// Legend label.
@@ -14,24 +16,6 @@ pub struct Series<'a> {
     /// Poses, `world_from_body`, in time order.
     pub poses: &'a [PoseStamped],
 }
-
-/// Errors while drawing.
-#[derive(Debug, thiserror::Error)]
-pub enum PlotError {
-    /// Nothing to draw.
-    #[error("no poses to plot")]
-    Empty,
-    /// The drawing backend failed (e.g. the file could not be written).
-    #[error("cannot draw {path}: {message}")]
-    Draw { path: String, message: String },
-}
-
-const COLORS: [RGBColor; 4] = [
-    RGBColor(31, 119, 180),
-    RGBColor(214, 39, 40),
-    RGBColor(44, 160, 44),
-    RGBColor(148, 103, 189),
-];
 
 /// Draws the series into an SVG file at `path`: the top view on the left
 /// (equal axis scales, metres), the altitude over time (seconds from the

@@ -362,6 +362,8 @@ pub struct UncertaintyMetrics {
     /// The ENCE over all frames of all chunks with [`ENCE_BINS`] bins
     /// ([`ence`]; 0 when calibrated).
     pub ence: f64,
+    /// Its bins, in increasing predicted uncertainty.
+    pub calibration_bins: Vec<CalibrationBin>,
     /// Frames over all chunks (a frame in two overlapping chunks counts
     /// twice: its error differs with the anchor).
     pub frames: usize,
@@ -393,6 +395,7 @@ impl UncertaintyMetrics {
             .iter()
             .filter(|chunk| chunk.nees_in_band_95)
             .count();
+        let bins = calibration_bins(&calibration, ENCE_BINS)?;
         Ok(Self {
             translation_rmse_m: mean_over_chunks(|chunk| chunk.translation_rmse_m),
             mean_rotation_geodesic_rad: mean_over_chunks(|chunk| chunk.mean_rotation_geodesic_rad),
@@ -400,7 +403,8 @@ impl UncertaintyMetrics {
             mean_nees: mean_over_chunks(|chunk| chunk.mean_nees),
             fraction_chunks_nees_in_band_95: in_band as f64 / per_chunk.len() as f64,
             coverage: SigmaCoverage::of(&nees),
-            ence: ence(&calibration, ENCE_BINS)?,
+            ence: ence_of_bins(&bins),
+            calibration_bins: bins,
             frames: nees.len(),
             per_chunk,
         })
@@ -476,16 +480,29 @@ impl CalibrationSample {
     }
 }
 
-/// The expected normalised calibration error (Levi et al. 2022, as the MUSE
-/// paper uses it): the samples sorted by their uncertainty
-/// `u = sqrt(tr Sigma)` and split into `bins` bins of `n / bins` samples
-/// (the last also takes the remainder), then
-/// `ENCE = mean_j |RMSE(j) - RMV(j)| / RMV(j)` with
-/// `RMV(j) = sqrt(mean u^2)` and `RMSE(j) = sqrt(mean |xi - mu|^2)` over
-/// bin `j`. 0 for a calibrated prediction; a prediction whose every sigma
-/// is twice the true one scores 0.5. Fewer samples than bins, zero bins, or
-/// a bin of zero predicted variance is an error.
-pub fn ence(samples: &[CalibrationSample], bins: usize) -> Result<f64, UncertaintyError> {
+/// One bin of the ENCE: root mean predicted variance and root mean squared
+/// error of its samples (m plus rad, as the MUSE paper adds them); equal
+/// when the bin is calibrated. Plotted against each other, the bins make a
+/// reliability diagram.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CalibrationBin {
+    /// `RMV = sqrt(mean u^2)`, `u^2 = tr Sigma`.
+    pub rmv: f64,
+    /// `RMSE = sqrt(mean |xi - mu|^2)`.
+    pub rmse: f64,
+    /// Samples in the bin.
+    pub samples: usize,
+}
+
+/// The bins of the ENCE (Levi et al. 2022): the samples sorted by their
+/// uncertainty `u = sqrt(tr Sigma)` and split into `bins` bins of
+/// `n / bins` samples (the last also takes the remainder), in increasing
+/// `u`. Fewer samples than bins, zero bins, or a bin of zero predicted
+/// variance is an error.
+pub fn calibration_bins(
+    samples: &[CalibrationSample],
+    bins: usize,
+) -> Result<Vec<CalibrationBin>, UncertaintyError> {
     if bins == 0 {
         return Err(UncertaintyError::ZeroBins);
     }
@@ -498,25 +515,45 @@ pub fn ence(samples: &[CalibrationSample], bins: usize) -> Result<f64, Uncertain
     let mut sorted = samples.to_vec();
     sorted.sort_by(|a, b| a.predicted_variance.total_cmp(&b.predicted_variance));
     let per_bin = samples.len() / bins;
-    let mut total = 0.0;
-    for bin in 0..bins {
-        let end = if bin + 1 == bins {
-            sorted.len()
-        } else {
-            (bin + 1) * per_bin
-        };
-        let members = &sorted[bin * per_bin..end];
-        let root_mean = |value: fn(&CalibrationSample) -> f64| {
-            (members.iter().map(value).sum::<f64>() / members.len() as f64).sqrt()
-        };
-        let rmv = root_mean(|sample| sample.predicted_variance);
-        if !(rmv > 0.0 && rmv.is_finite()) {
-            return Err(UncertaintyError::DegenerateBin { bin, rmv });
-        }
-        let rmse = root_mean(|sample| sample.squared_error);
-        total += (rmse - rmv).abs() / rmv;
-    }
-    Ok(total / bins as f64)
+    (0..bins)
+        .map(|bin| {
+            let end = if bin + 1 == bins {
+                sorted.len()
+            } else {
+                (bin + 1) * per_bin
+            };
+            let members = &sorted[bin * per_bin..end];
+            let root_mean = |value: fn(&CalibrationSample) -> f64| {
+                (members.iter().map(value).sum::<f64>() / members.len() as f64).sqrt()
+            };
+            let rmv = root_mean(|sample| sample.predicted_variance);
+            if !(rmv > 0.0 && rmv.is_finite()) {
+                return Err(UncertaintyError::DegenerateBin { bin, rmv });
+            }
+            Ok(CalibrationBin {
+                rmv,
+                rmse: root_mean(|sample| sample.squared_error),
+                samples: members.len(),
+            })
+        })
+        .collect()
+}
+
+/// The expected normalised calibration error (Levi et al. 2022, as the MUSE
+/// paper uses it) over the bins of [`calibration_bins`]:
+/// `ENCE = mean_j |RMSE(j) - RMV(j)| / RMV(j)`. 0 for a calibrated
+/// prediction; a prediction whose every sigma is twice the true one scores
+/// 0.5. Errors as [`calibration_bins`].
+pub fn ence(samples: &[CalibrationSample], bins: usize) -> Result<f64, UncertaintyError> {
+    Ok(ence_of_bins(&calibration_bins(samples, bins)?))
+}
+
+/// The ENCE of bins (at least one).
+fn ence_of_bins(bins: &[CalibrationBin]) -> f64 {
+    bins.iter()
+        .map(|bin| (bin.rmse - bin.rmv).abs() / bin.rmv)
+        .sum::<f64>()
+        / bins.len() as f64
 }
 
 /// How [`EmpiricalGaussians::fit`] sets the mean of each frame index.
@@ -880,6 +917,9 @@ mod tests {
         let got = ence(&samples, 2).expect("enough frames");
         let expected = 0.5 * (12f64.sqrt() - 3.0) / 3.0;
         assert!((got - expected).abs() < 1e-15, "{got} vs {expected}");
+        let bins = calibration_bins(&samples, 2).expect("enough frames");
+        let bin = |rmv, rmse, samples| CalibrationBin { rmv, rmse, samples };
+        assert_eq!(bins, vec![bin(1.0, 1.0, 2), bin(3.0, 12f64.sqrt(), 3)]);
     }
 
     #[test]

@@ -183,6 +183,41 @@ pub fn markdown_table(scores: &[MethodScore]) -> String {
     text
 }
 
+/// A Markdown table of each method's ENCE bins (the numbers behind a
+/// reliability diagram): per bin, in increasing predicted uncertainty, the
+/// RMV and RMSE (m plus rad) and their ratio, above 1 where the method is
+/// over-confident.
+pub fn calibration_table(scores: &[MethodScore]) -> String {
+    let mut text = String::from("| ENCE bin |");
+    for score in scores {
+        text.push_str(&format!(" {} RMV / RMSE (ratio) |", score.method));
+    }
+    text.push_str("\n| --- |");
+    text.push_str(&" --- |".repeat(scores.len()));
+    text.push('\n');
+    let bins = scores
+        .iter()
+        .map(|s| s.metrics.calibration_bins.len())
+        .max()
+        .unwrap_or(0);
+    for bin in 0..bins {
+        text.push_str(&format!("| {} |", bin + 1));
+        for score in scores {
+            match score.metrics.calibration_bins.get(bin) {
+                Some(b) => text.push_str(&format!(
+                    " {:.4} / {:.4} ({:.2}) |",
+                    b.rmv,
+                    b.rmse,
+                    b.rmse / b.rmv
+                )),
+                None => text.push_str(" |"),
+            }
+        }
+        text.push('\n');
+    }
+    text
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
