@@ -22,7 +22,8 @@ use muse_estimator::muse::dataset::{
 };
 use muse_estimator::muse::encoders::FeatureEncoders;
 use muse_estimator::muse::evaluation::{
-    EmpiricalCovariances, calibration_table, evaluation_chunks, markdown_table, score_methods,
+    EmpiricalCovariances, calibration_table, evaluation_chunks, markdown_table, nees_table,
+    score_methods,
 };
 use muse_estimator::muse::flight::{
     FlightRecord, FrameRecord, flight_name, load_flight, with_external_estimates,
@@ -478,10 +479,11 @@ pub fn run_eval_command(args: &EvalArgs) -> Result<()> {
         score_methods(&estimator, empirical.as_ref(), &chunks).context("scoring the chunks")?;
     let faulted = chunks.iter().filter(|c| c.has_fault()).count();
     let table = format!(
-        "{} chunk(s) of {WINDOW_FRAMES} frames every {CHUNK_STRIDE} ({faulted} with a fault) from {} flight(s); anchor frames not scored\n\n{}\nThe ENCE bins (m plus rad; a ratio RMSE / RMV above 1 is over-confident):\n\n{}",
+        "{} chunk(s) of {WINDOW_FRAMES} frames every {CHUNK_STRIDE} ({faulted} with a fault) from {} flight(s); anchor frames not scored\n\n{}\nThe NEES by block (under the marginals; 6, 3 and 3 when consistent):\n\n{}\nThe ENCE bins (m plus rad; a ratio RMSE / RMV above 1 is over-confident):\n\n{}",
         chunks.len(),
         flights.len(),
         markdown_table(&scores),
+        nees_table(&scores),
         calibration_table(&scores)
     );
     println!("{table}");

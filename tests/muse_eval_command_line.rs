@@ -108,6 +108,10 @@ fn eval_corrects_an_external_vio_and_refuses_a_model_of_other_encoders() {
     let metrics = std::fs::read_to_string(out.join("metrics.md")).unwrap();
     assert!(metrics.contains("| MUSE |"), "{metrics}");
     assert!(metrics.contains("MUSE RMV / RMSE (ratio) |"), "{metrics}");
+    assert!(
+        metrics.contains("| translation NEES (3 DoF) |"),
+        "{metrics}"
+    );
     let bins = metrics.lines().filter(|l| l.starts_with("| 10 |")).count();
     assert_eq!(bins, 1, "the tenth ENCE bin's row: {metrics}");
     let diagram = std::fs::read_to_string(out.join("calibration.svg")).unwrap();

@@ -22,7 +22,8 @@
 //! Per chunk ([`ChunkMetrics`]): the translation RMSE and the mean geodesic
 //! rotation error (GEO) of the corrected poses, the mean log-likelihood
 //! (LL) of `xi` under the prediction, the mean NEES and whether it lies in
-//! the 95 % band of a consistent estimator, and the fraction of frames
+//! the 95 % band of a consistent estimator, the mean NEES of the
+//! translation and of the rotation under their marginals, and the fraction of frames
 //! inside the 1, 2 and 3-sigma ellipsoids. Over all chunks
 //! ([`UncertaintyMetrics`]): the mean of each per-chunk value, the coverage
 //! over all frames, and the ENCE of Levi et al. over all frames ([`ence`]).
@@ -35,7 +36,7 @@
 
 use std::f64::consts::TAU;
 
-use nalgebra::{Matrix6, Vector6};
+use nalgebra::{Matrix3, Matrix6, Vector3, Vector6};
 
 use super::nees::{
     CovarianceProblem, POSE_DOF, chi_square_quantile, factorise, mean_nees_band, pose_error,
@@ -185,6 +186,25 @@ impl Gaussian6 {
             .map(|terms| terms.mahalanobis_squared)
     }
 
+    /// The NEES of the translation and of the rotation part of `error`
+    /// under their marginals, `(x - m)^T S^-1 (x - m)` with `S` the 3x3
+    /// block of `Sigma`: each chi-square with 3 degrees of freedom when
+    /// `error` is drawn from this Gaussian. Both near 3 while the 6-DoF
+    /// NEES is well above 6 means the predicted correlation between
+    /// translation and rotation errors is stronger than the errors'.
+    pub fn block_nees(&self, error: &Vector6<f64>) -> Result<[f64; 2], CovarianceProblem> {
+        let residual = error - self.mean;
+        let block = |start: usize| {
+            let covariance: Matrix3<f64> = self.covariance.fixed_view::<3, 3>(start, start).into();
+            let part: Vector3<f64> = residual.fixed_rows::<3>(start).into();
+            let cholesky = covariance
+                .cholesky()
+                .ok_or(CovarianceProblem::NotPositiveDefinite)?;
+            Ok(part.dot(&cholesky.solve(&part)))
+        };
+        Ok([block(0)?, block(3)?])
+    }
+
     /// The scalar uncertainty `sqrt(tr Sigma)` that the ENCE bins by. It
     /// adds m^2 and rad^2 as the MUSE paper does, so the translation
     /// dominates for errors of centimetres and milliradians.
@@ -304,6 +324,9 @@ pub struct ChunkMetrics {
     pub mean_log_likelihood: f64,
     /// Mean NEES of the errors under their predictions (6 when calibrated).
     pub mean_nees: f64,
+    /// Mean NEES of the translation and of the rotation errors under their
+    /// marginals ([`Gaussian6::block_nees`]; 3 each when calibrated).
+    pub mean_block_nees: [f64; 2],
     /// Whether [`ChunkMetrics::mean_nees`] lies in the two-sided 95 % band
     /// of the mean of `frames` independent chi-square(6) values
     /// ([`mean_nees_band`]).
@@ -328,6 +351,13 @@ impl ChunkMetrics {
         };
         let nees: Vec<f64> = scores.iter().map(|score| score.nees).collect();
         let mean_nees = nees.iter().sum::<f64>() / nees.len() as f64;
+        let mean_block_nees = [0, 1].map(|part| {
+            scores
+                .iter()
+                .map(|score| score.block_nees[part])
+                .sum::<f64>()
+                / scores.len() as f64
+        });
         let band = mean_nees_band(scores.len(), POSE_DOF, NEES_BAND_CONFIDENCE)
             .expect("at least one sample of 6 DoF at 95 % has a band");
         Self {
@@ -336,6 +366,7 @@ impl ChunkMetrics {
             mean_rotation_geodesic_rad: stats(|score| score.rotation_geodesic_rad).mean,
             mean_log_likelihood: stats(|score| score.log_likelihood).mean,
             mean_nees,
+            mean_block_nees,
             nees_in_band_95: band.contains(mean_nees),
             coverage: SigmaCoverage::of(&nees),
         }
@@ -354,6 +385,9 @@ pub struct UncertaintyMetrics {
     pub mean_log_likelihood: f64,
     /// Mean over chunks of [`ChunkMetrics::mean_nees`].
     pub mean_nees: f64,
+    /// Mean over chunks of [`ChunkMetrics::mean_block_nees`]: translation,
+    /// rotation.
+    pub mean_block_nees: [f64; 2],
     /// Fraction of chunks whose mean NEES lies in its 95 % band (0.95 when
     /// calibrated and the frames independent).
     pub fraction_chunks_nees_in_band_95: f64,
@@ -401,6 +435,10 @@ impl UncertaintyMetrics {
             mean_rotation_geodesic_rad: mean_over_chunks(|chunk| chunk.mean_rotation_geodesic_rad),
             mean_log_likelihood: mean_over_chunks(|chunk| chunk.mean_log_likelihood),
             mean_nees: mean_over_chunks(|chunk| chunk.mean_nees),
+            mean_block_nees: [
+                mean_over_chunks(|chunk| chunk.mean_block_nees[0]),
+                mean_over_chunks(|chunk| chunk.mean_block_nees[1]),
+            ],
             fraction_chunks_nees_in_band_95: in_band as f64 / per_chunk.len() as f64,
             coverage: SigmaCoverage::of(&nees),
             ence: ence_of_bins(&bins),
@@ -414,6 +452,8 @@ impl UncertaintyMetrics {
 /// What one frame contributes to the metrics.
 struct FrameScores {
     nees: f64,
+    /// Translation, rotation ([`Gaussian6::block_nees`]).
+    block_nees: [f64; 2],
     log_likelihood: f64,
     /// `|t' - t_gt|` of the corrected pose, m.
     translation_error_m: f64,
@@ -433,14 +473,14 @@ fn score_chunk(chunk: &[FrameOutcome]) -> Result<Vec<FrameScores>, UncertaintyEr
         .enumerate()
         .map(|(frame, outcome)| {
             let error = outcome.error();
-            let terms = outcome
-                .prediction
-                .density_terms(&error)
-                .map_err(|problem| UncertaintyError::BadCovariance { frame, problem })?;
+            let bad = |problem| UncertaintyError::BadCovariance { frame, problem };
+            let terms = outcome.prediction.density_terms(&error).map_err(bad)?;
+            let block_nees = outcome.prediction.block_nees(&error).map_err(bad)?;
             let corrected = outcome.world_from_body_corrected();
             let truth = &outcome.world_from_body_true;
             Ok(FrameScores {
                 nees: terms.mahalanobis_squared,
+                block_nees,
                 log_likelihood: terms.log_likelihood(),
                 translation_error_m: (corrected.translation.vector - truth.translation.vector)
                     .norm(),
@@ -815,6 +855,10 @@ mod tests {
             "{}",
             metrics.mean_nees
         );
+        // Each block's mean of N chi-square(3): deviation sqrt(6 / N) = 0.017.
+        for block in metrics.mean_block_nees {
+            assert!((block - 3.0).abs() < 0.09, "{:?}", metrics.mean_block_nees);
+        }
         let coverage = metrics.coverage;
         assert!((coverage.one_sigma - 0.6827).abs() < 0.015, "{coverage:?}");
         assert!((coverage.two_sigma - 0.9545).abs() < 0.0075, "{coverage:?}");
@@ -850,6 +894,36 @@ mod tests {
             .sum::<f64>()
             / 200.0;
         assert!((metrics.translation_rmse_m - mean_rmse).abs() < 1e-15);
+    }
+
+    #[test]
+    fn block_nees_uses_the_marginals_and_misses_a_wrong_correlation() {
+        // x and phi_x predicted 0.9-correlated; an error against the
+        // correlation is ordinary in each block (NEES 1 each) but far out
+        // jointly: [1 -1] [[1 .9] [.9 1]]^-1 [1 -1]^T = 3.8 / 0.19 = 20.
+        let mut covariance = Matrix6::identity();
+        covariance[(0, 3)] = 0.9;
+        covariance[(3, 0)] = 0.9;
+        let prediction = Gaussian6 {
+            mean: Vector6::zeros(),
+            covariance,
+        };
+        let error = Vector6::new(1.0, 0.0, 0.0, -1.0, 0.0, 0.0);
+        let [translation, rotation] = prediction.block_nees(&error).expect("SPD");
+        assert!((translation - 1.0).abs() < 1e-12, "{translation}");
+        assert!((rotation - 1.0).abs() < 1e-12, "{rotation}");
+        let full = prediction.nees(&error).expect("SPD");
+        assert!((full - 20.0).abs() < 1e-9, "{full}");
+        // The mean is subtracted, and each block scales with its variance.
+        let shifted = Gaussian6 {
+            mean: Vector6::new(0.0, 0.0, 0.0, 0.0, 0.0, 2.0),
+            covariance: Matrix6::from_diagonal(&Vector6::new(4.0, 4.0, 4.0, 1.0, 1.0, 1.0)),
+        };
+        let [translation, rotation] = shifted
+            .block_nees(&Vector6::new(2.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+            .expect("SPD");
+        assert!((translation - 1.0).abs() < 1e-12, "{translation}");
+        assert!((rotation - 4.0).abs() < 1e-12, "{rotation}");
     }
 
     #[test]

@@ -183,6 +183,25 @@ pub fn markdown_table(scores: &[MethodScore]) -> String {
     text
 }
 
+/// A Markdown table of each method's mean NEES over all 6 degrees of
+/// freedom and over the translation and the rotation alone, under their
+/// marginals (6, 3 and 3 when calibrated): with the blocks near 3 and the
+/// whole well above 6, the method's predicted translation-rotation
+/// correlation is too strong.
+pub fn nees_table(scores: &[MethodScore]) -> String {
+    let mut text = String::from(
+        "| method | NEES (6 DoF) | translation NEES (3 DoF) | rotation NEES (3 DoF) |\n| --- | --- | --- | --- |\n",
+    );
+    for score in scores {
+        let m = &score.metrics;
+        text.push_str(&format!(
+            "| {} | {:.2} | {:.2} | {:.2} |\n",
+            score.method, m.mean_nees, m.mean_block_nees[0], m.mean_block_nees[1]
+        ));
+    }
+    text
+}
+
 /// A Markdown table of each method's ENCE bins (the numbers behind a
 /// reliability diagram): per bin, in increasing predicted uncertainty, the
 /// RMV and RMSE (m plus rad) and their ratio, above 1 where the method is
