@@ -22,8 +22,8 @@ use muse_estimator::muse::dataset::{
 };
 use muse_estimator::muse::encoders::FeatureEncoders;
 use muse_estimator::muse::evaluation::{
-    EmpiricalCovariances, calibration_table, evaluation_chunks, markdown_table, nees_table,
-    score_methods,
+    EmpiricalCovariances, RecalibrationFit, calibration_table, evaluation_chunks, markdown_table,
+    nees_table, score_methods,
 };
 use muse_estimator::muse::flight::{
     FlightRecord, FrameRecord, flight_name, load_flight, with_external_estimates,
@@ -339,18 +339,17 @@ pub struct RecalibrateArgs {
     /// flights, as `training.json` names them, are used.
     #[arg(long, value_name = "DS")]
     data: PathBuf,
+    /// Also fit the factor on the whole covariance (std scaling), not only
+    /// the one on the translation-rotation cross-covariance.
+    #[arg(long)]
+    scale: bool,
 }
 
-/// Refits a trained model's covariance scale on its validation flights
-/// (std scaling; opt-in: see the README for what it did to the shipped
-/// models).
+/// Fits a trained model's covariance recalibration on its validation
+/// flights and writes it into its `config.json`.
 pub fn run_recalibrate_command(args: &RecalibrateArgs) -> Result<()> {
     let dir = ModelDir::new(&args.model);
     let state: TrainingState = read_json(&dir.state())?;
-    let before = MuseEstimator::load(&args.model)?
-        .config()
-        .normalisation
-        .covariance_scale;
     let flights = read_dataset(&args.data)
         .with_context(|| format!("reading the dataset {}", args.data.display()))?;
     let mut validation = Vec::with_capacity(state.validation_flights.len());
@@ -364,10 +363,19 @@ pub fn run_recalibrate_command(args: &RecalibrateArgs) -> Result<()> {
             ),
         }
     }
-    let scale = recalibrate(&dir, &validation)
+    let fit = if args.scale {
+        RecalibrationFit::CrossCovarianceAndScale
+    } else {
+        RecalibrationFit::CrossCovariance
+    };
+    let fitted = recalibrate(&dir, &validation, fit)
         .with_context(|| format!("recalibrating {}", args.model.display()))?;
+    let [ll_before, ll_after] = fitted.log_likelihood;
+    let [nees_before, nees_after] = fitted.mean_nees;
     println!(
-        "covariance scale {before:.4} -> {scale:.4}, fitted on the chunks of {}; written to {}",
+        "cross-covariance factor {:.4}, scale {:.4}, fitted on the chunks of {}: LL {ll_before:.2} -> {ll_after:.2}, mean NEES {nees_before:.2} -> {nees_after:.2}; written to {}",
+        fitted.recalibration.cross_covariance,
+        fitted.recalibration.scale,
         state.validation_flights.join(", "),
         dir.config().display()
     );

@@ -79,8 +79,9 @@ enum Command {
     Pretrain(pretrain_command::PretrainArgs),
     /// Train a MUSE model on a dataset (`muse dataset`), with checkpoints.
     Train(learning::TrainArgs),
-    /// Refit a trained model's covariance scale (std scaling) on the
-    /// validation flights of its dataset.
+    /// Fit a trained model's covariance recalibration (the factor on its
+    /// translation-rotation cross-covariance, and with --scale on the whole)
+    /// on the validation flights of its dataset.
     Recalibrate(learning::RecalibrateArgs),
     /// Run a MUSE model on a run folder or dataset: metrics of MUSE and its
     /// baselines on 100-frame chunks, corrected trajectories.

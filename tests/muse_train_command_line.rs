@@ -2,9 +2,10 @@
 //! dataset: two short flights train a model on the filter's covariance for
 //! one epoch into a model folder whose config records the switches,
 //! `--resume` carries it on for a second epoch, `muse eval` scores it on
-//! the dataset, `muse recalibrate` fits its covariance scale on the
-//! validation flight (and refuses a dataset without it), and a bad switch
-//! value is refused before anything is written.
+//! the dataset, `muse recalibrate` fits its covariance recalibration on the
+//! validation flight (dropped by a further `--resume`; a dataset without
+//! that flight is refused), and a bad switch value is refused before
+//! anything is written.
 
 mod common;
 
@@ -99,32 +100,56 @@ fn train_writes_a_resumable_model_that_eval_scores() {
     assert!(report.contains("| MUSE |"), "{report}");
     assert!(report.contains("| empirical covariance |"), "{report}");
 
-    let recalibrate = |data: &Path| {
-        muse(&[
+    let recalibrate = |data: &Path, extra: &[&str]| {
+        let mut args = vec![
             "recalibrate",
             "--model",
             model.to_str().unwrap(),
             "--data",
             data.to_str().unwrap(),
-        ])
+        ];
+        args.extend_from_slice(extra);
+        muse(&args)
     };
-    let scale = || {
-        json(&model.join("config.json"))["normalisation"]["covariance_scale"]
-            .as_f64()
-            .expect("covariance_scale in config.json")
+    let recalibration = || {
+        let config = json(&model.join("config.json"));
+        let part = |name: &str| {
+            config["normalisation"]["recalibration"][name]
+                .as_f64()
+                .unwrap_or_else(|| panic!("recalibration.{name} in config.json"))
+        };
+        (part("scale"), part("cross_covariance"))
     };
-    assert_eq!(scale(), 1.0, "training leaves the covariances unscaled");
-    let output = recalibrate(&dataset);
+    assert_eq!(recalibration(), (1.0, 1.0), "training does not recalibrate");
+    let output = recalibrate(&dataset, &[]);
     assert!(output.status.success(), "{}", text(&output));
-    let fitted = scale();
-    assert!(fitted > 0.0 && fitted != 1.0, "scale {fitted}");
-    let output = recalibrate(&dataset);
-    assert!(output.status.success(), "{}", text(&output));
-    let refitted = scale();
+    let (scale, cross) = recalibration();
+    assert_eq!(scale, 1.0, "the scale is only fitted with --scale");
     assert!(
-        (refitted - fitted).abs() < 1e-6 * fitted,
-        "refitting moved the scale: {refitted} against {fitted}"
+        (0.0..=1.0).contains(&cross),
+        "cross-covariance factor {cross}"
     );
+    let output = recalibrate(&dataset, &["--scale"]);
+    assert!(output.status.success(), "{}", text(&output));
+    let fitted = recalibration();
+    assert!(fitted.0 > 0.0 && fitted.0 != 1.0, "scale {}", fitted.0);
+    let output = recalibrate(&dataset, &["--scale"]);
+    assert!(output.status.success(), "{}", text(&output));
+    assert_eq!(
+        recalibration(),
+        fitted,
+        "a refit starts from the network's covariances"
+    );
+    let output = train("3", &["--resume"]);
+    assert!(output.status.success(), "{}", text(&output));
+    assert_eq!(
+        recalibration(),
+        (1.0, 1.0),
+        "a resumed training drops the recalibration of the weights before"
+    );
+    let output = recalibrate(&dataset, &["--scale"]);
+    assert!(output.status.success(), "{}", text(&output));
+    let fitted = recalibration();
     let without_validation = dir.path().join("ds_a");
     let output = muse(&[
         "dataset",
@@ -134,13 +159,13 @@ fn train_writes_a_resumable_model_that_eval_scores() {
         without_validation.to_str().unwrap(),
     ]);
     assert!(output.status.success(), "{}", text(&output));
-    let output = recalibrate(&without_validation);
+    let output = recalibrate(&without_validation, &[]);
     let report = text(&output);
     assert!(!output.status.success(), "{report}");
     assert!(report.contains("no flight circle_b"), "{report}");
     assert_eq!(
-        scale(),
-        refitted,
+        recalibration(),
+        fitted,
         "a refused recalibration leaves config.json"
     );
 

@@ -18,8 +18,7 @@ use nalgebra::Matrix6;
 use serde::{Deserialize, Serialize};
 
 use super::flight::FlightRecord;
-#[cfg(doc)]
-use super::model::Normalisation;
+use super::model::Recalibration;
 use super::predict::MuseEstimator;
 use super::window::{StreamInputs, WINDOW_FRAMES, Window, cut_window};
 use crate::metrics::nees::POSE_DOF;
@@ -132,31 +131,131 @@ pub fn score_methods(
     Ok(scores)
 }
 
-/// MUSE's scored frames of each chunk, predicted 32 chunks at a time.
+/// MUSE's scored frames of each chunk.
 fn muse_outcomes(estimator: &MuseEstimator, chunks: &[Window]) -> Vec<Vec<FrameOutcome>> {
-    let mut muse = Vec::with_capacity(chunks.len());
-    for group in chunks.chunks(32) {
-        let refs: Vec<&Window> = group.iter().collect();
-        for (window, predictions) in group.iter().zip(estimator.predict_batch(&refs)) {
-            muse.push(outcomes(window, |i| predictions[i]));
-        }
-    }
-    muse
+    let recalibration = estimator.config().normalisation.recalibration;
+    chunks
+        .iter()
+        .zip(predictions(estimator, chunks, recalibration))
+        .map(|(window, predictions)| outcomes(window, |i| predictions[i]))
+        .collect()
 }
 
-/// The covariance scale ([`Normalisation::covariance_scale`]) under which
-/// MUSE's mean log-likelihood on `chunks` is highest: std scaling (Levi et
-/// al. 2022, who propose it to bring the ENCE down). Multiplying every
-/// covariance by `k` divides each NEES by `k` and adds `6 ln k` to each
-/// `-2 ln p`, so the best `k` is the mean NEES over the 6 degrees of
-/// freedom; the result is the estimator's current scale times that `k`
-/// (so fitting again on the same chunks returns it unchanged).
-pub fn fit_covariance_scale(
+/// MUSE's Gaussians for each chunk, recalibrated by `recalibration`,
+/// predicted 32 chunks at a time.
+fn predictions(
     estimator: &MuseEstimator,
     chunks: &[Window],
-) -> Result<f64, UncertaintyError> {
-    let metrics = UncertaintyMetrics::evaluate(&muse_outcomes(estimator, chunks))?;
-    Ok(estimator.config().normalisation.covariance_scale * metrics.mean_nees / POSE_DOF as f64)
+    recalibration: Recalibration,
+) -> Vec<Vec<Gaussian6>> {
+    chunks
+        .chunks(32)
+        .flat_map(|group| {
+            let refs: Vec<&Window> = group.iter().collect();
+            estimator.predict_batch_with(&refs, recalibration)
+        })
+        .collect()
+}
+
+/// Which parts of a [`Recalibration`] [`fit_recalibration`] fits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RecalibrationFit {
+    /// The cross-covariance factor `c` only (scale 1).
+    CrossCovariance,
+    /// `c` and the scale `s`.
+    CrossCovarianceAndScale,
+}
+
+/// A fitted recalibration and what it did on the chunks it was fitted on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FittedRecalibration {
+    /// The fit.
+    pub recalibration: Recalibration,
+    /// MUSE's mean log-likelihood on the chunks, without and with it.
+    pub log_likelihood: [f64; 2],
+    /// MUSE's mean NEES on the chunks, without and with it.
+    pub mean_nees: [f64; 2],
+}
+
+/// Width of the interval of `c` that the search of [`fit_recalibration`]
+/// narrows down to.
+const CROSS_COVARIANCE_TOLERANCE: f64 = 1e-4;
+
+/// The [`Recalibration`] of the network's covariances (whatever the model
+/// holds now) under which MUSE's mean log-likelihood on `chunks` is
+/// highest. For a given `c` the best scale is the mean NEES over the 6
+/// degrees of freedom (multiplying every covariance by `s` divides each
+/// NEES by `s` and adds `6 ln s` to each `-2 ln p`); `c` is found by a
+/// golden-section search over `[0, 1]`, both ends included.
+pub fn fit_recalibration(
+    estimator: &MuseEstimator,
+    chunks: &[Window],
+    fit: RecalibrationFit,
+) -> Result<FittedRecalibration, UncertaintyError> {
+    let network = predictions(estimator, chunks, Recalibration::NONE);
+    let evaluate = |recalibration: Recalibration| {
+        let scored: Vec<Vec<FrameOutcome>> = chunks
+            .iter()
+            .zip(&network)
+            .map(|(window, predictions)| {
+                outcomes(window, |i| recalibration.applied(predictions[i]))
+            })
+            .collect();
+        UncertaintyMetrics::evaluate(&scored)
+    };
+    let best_at = |cross_covariance: f64| {
+        let unscaled = Recalibration {
+            scale: 1.0,
+            cross_covariance,
+        };
+        let metrics = evaluate(unscaled)?;
+        match fit {
+            RecalibrationFit::CrossCovariance => Ok((unscaled, metrics)),
+            RecalibrationFit::CrossCovarianceAndScale => {
+                let scaled = Recalibration {
+                    scale: metrics.mean_nees / POSE_DOF as f64,
+                    cross_covariance,
+                };
+                Ok((scaled, evaluate(scaled)?))
+            }
+        }
+    };
+    let likelihood = |fitted: &(Recalibration, UncertaintyMetrics)| fitted.1.mean_log_likelihood;
+    let golden = (5f64.sqrt() - 1.0) / 2.0;
+    let (mut low, mut high) = (0.0, 1.0);
+    let mut left = best_at(high - golden * (high - low))?;
+    let mut right = best_at(low + golden * (high - low))?;
+    while high - low > CROSS_COVARIANCE_TOLERANCE {
+        if likelihood(&left) >= likelihood(&right) {
+            high = right.0.cross_covariance;
+            right = left;
+            left = best_at(high - golden * (high - low))?;
+        } else {
+            low = left.0.cross_covariance;
+            left = right;
+            right = best_at(low + golden * (high - low))?;
+        }
+    }
+    let mut best = if likelihood(&left) >= likelihood(&right) {
+        left
+    } else {
+        right
+    };
+    for end in [0.0, 1.0] {
+        let candidate = best_at(end)?;
+        if likelihood(&candidate) > likelihood(&best) {
+            best = candidate;
+        }
+    }
+    let network_metrics = evaluate(Recalibration::NONE)?;
+    Ok(FittedRecalibration {
+        recalibration: best.0,
+        log_likelihood: [
+            network_metrics.mean_log_likelihood,
+            best.1.mean_log_likelihood,
+        ],
+        mean_nees: [network_metrics.mean_nees, best.1.mean_nees],
+    })
 }
 
 /// A Markdown table of `scores`: RMSE (m), GEO (rad), LL, ENCE, mean NEES
@@ -247,54 +346,128 @@ mod tests {
     use crate::muse::synthetic::mis_scaled_flight;
     use burn::tensor::Device;
 
-    #[test]
-    fn the_fitted_covariance_scale_maximises_the_likelihood_and_makes_the_nees_six() {
-        // An untrained free-base model predicts the training errors' second
-        // moment at every frame: too wide early in a chunk, too narrow late.
+    fn untrained(windows: &[Window], base: CovarianceBase) -> MuseEstimator {
         let inputs = StreamInputs::PRETRAINED;
-        let training = mis_scaled_flight("training", 300, 0.05, 0.002, 4);
-        let held_out = mis_scaled_flight("held out", 300, 0.08, 0.002, 5);
-        let windows = evaluation_chunks(&[&training], inputs);
-        let chunks = evaluation_chunks(&[&held_out], inputs);
         let spec = ModelSpec {
             mode: MuseMode::NonZeroMean,
             layout: TokenLayout::Concatenated,
             modalities: Modalities::ALL,
             inputs,
-            covariance_base: CovarianceBase::Free,
+            covariance_base: base,
         };
-        let config = MuseConfig::paper(spec, fit_normalisation(&windows, inputs), "test".into());
-        let mut estimator = MuseEstimator::new(config.init(&Device::flex()), config);
-        let metrics = |estimator: &MuseEstimator| {
-            UncertaintyMetrics::evaluate(&muse_outcomes(estimator, &chunks)).expect("scored")
-        };
-        let unscaled = metrics(&estimator);
-        let scale = fit_covariance_scale(&estimator, &chunks).expect("fitted");
+        let config = MuseConfig::paper(spec, fit_normalisation(windows, inputs), "test".into());
+        MuseEstimator::new(config.init(&Device::flex()), config)
+    }
+
+    fn metrics_with(
+        estimator: &MuseEstimator,
+        chunks: &[Window],
+        recalibration: Recalibration,
+    ) -> UncertaintyMetrics {
+        let scored: Vec<Vec<FrameOutcome>> = chunks
+            .iter()
+            .zip(predictions(estimator, chunks, recalibration))
+            .map(|(window, predictions)| outcomes(window, |i| predictions[i]))
+            .collect();
+        UncertaintyMetrics::evaluate(&scored).expect("scored")
+    }
+
+    #[test]
+    fn the_fitted_scale_maximises_the_likelihood_and_makes_the_nees_six() {
+        // An untrained free-base model predicts the training errors' second
+        // moment at every frame (no cross-covariance, so `c` does nothing),
+        // too narrow for a flight of larger errors.
+        let inputs = StreamInputs::PRETRAINED;
+        let training = mis_scaled_flight("training", 300, 0.05, 0.002, 4);
+        let held_out = mis_scaled_flight("held out", 300, 0.08, 0.002, 5);
+        let estimator = untrained(
+            &evaluation_chunks(&[&training], inputs),
+            CovarianceBase::Free,
+        );
+        let chunks = evaluation_chunks(&[&held_out], inputs);
+        let unscaled = metrics_with(&estimator, &chunks, Recalibration::NONE);
+        let fitted = fit_recalibration(
+            &estimator,
+            &chunks,
+            RecalibrationFit::CrossCovarianceAndScale,
+        )
+        .expect("fitted");
+        let scale = fitted.recalibration.scale;
         assert!(
-            (scale - unscaled.mean_nees / 6.0).abs() < 1e-12 && (scale - 1.0).abs() > 0.5,
+            (scale - unscaled.mean_nees / 6.0).abs() < 1e-9 * scale && (scale - 1.0).abs() > 0.5,
             "scale {scale}, NEES {}",
             unscaled.mean_nees
         );
-        let likelihood_at = |estimator: &mut MuseEstimator, k: f64| {
-            estimator.set_covariance_scale(k);
-            metrics(estimator).mean_log_likelihood
-        };
-        let best = likelihood_at(&mut estimator, scale);
-        for k in [0.8 * scale, 1.25 * scale, 1.0] {
-            let other = likelihood_at(&mut estimator, k);
-            assert!(best > other, "LL {best} at {scale}, {other} at {k}");
+        assert_eq!(fitted.log_likelihood[0], unscaled.mean_log_likelihood);
+        assert!((fitted.mean_nees[1] - 6.0).abs() < 1e-9, "{fitted:?}");
+        for k in [0.8, 1.25, 1.0 / scale] {
+            let other = Recalibration {
+                scale: k * scale,
+                ..fitted.recalibration
+            };
+            let likelihood = metrics_with(&estimator, &chunks, other).mean_log_likelihood;
+            assert!(
+                likelihood < fitted.log_likelihood[1],
+                "{likelihood} at {other:?}, {fitted:?}"
+            );
         }
-        estimator.set_covariance_scale(scale);
-        let fitted = metrics(&estimator);
+        let only_cross = fit_recalibration(&estimator, &chunks, RecalibrationFit::CrossCovariance)
+            .expect("fitted");
+        assert_eq!(only_cross.recalibration.scale, 1.0);
+    }
+
+    #[test]
+    fn a_too_strong_predicted_correlation_is_weakened_and_the_marginals_kept() {
+        // The VIO reports translation and rotation errors 0.95-correlated
+        // (axis by axis); the errors are independent. An untrained
+        // filter-base model predicts the VIO's covariance.
+        let inputs = StreamInputs::PRETRAINED;
+        let mut flight = mis_scaled_flight("correlated", 300, 0.0, 0.004, 6);
+        let (sigma_t, sigma_r) = (0.004, 0.0004);
+        let mut covariance = Matrix6::zeros();
+        for k in 0..3 {
+            covariance[(k, k)] = sigma_t * sigma_t;
+            covariance[(k + 3, k + 3)] = sigma_r * sigma_r;
+            covariance[(k, k + 3)] = 0.95 * sigma_t * sigma_r;
+            covariance[(k + 3, k)] = 0.95 * sigma_t * sigma_r;
+        }
+        for frame in &mut flight.frames {
+            frame.vio_covariance = covariance;
+        }
+        let chunks = evaluation_chunks(&[&flight], inputs);
+        let estimator = untrained(&chunks, CovarianceBase::Filter);
+        let fitted = fit_recalibration(&estimator, &chunks, RecalibrationFit::CrossCovariance)
+            .expect("fitted");
+        let c = fitted.recalibration.cross_covariance;
+        assert!(c < 0.5, "{fitted:?}");
         assert!(
-            (fitted.mean_nees - 6.0).abs() < 1e-9,
-            "NEES {}",
-            fitted.mean_nees
+            fitted.log_likelihood[1] > fitted.log_likelihood[0] + 1.0,
+            "{fitted:?}"
         );
-        let refitted = fit_covariance_scale(&estimator, &chunks).expect("refitted");
+        let before = metrics_with(&estimator, &chunks, Recalibration::NONE);
+        let after = metrics_with(&estimator, &chunks, fitted.recalibration);
+        assert_eq!(after.mean_log_likelihood, fitted.log_likelihood[1]);
         assert!(
-            (refitted - scale).abs() < 1e-9 * scale,
-            "{refitted} against {scale}"
+            after.mean_nees < before.mean_nees,
+            "{} {}",
+            after.mean_nees,
+            before.mean_nees
         );
+        assert_eq!(after.ence, before.ence, "the trace is untouched");
+        for block in 0..2 {
+            let change = after.mean_block_nees[block] - before.mean_block_nees[block];
+            assert!(change.abs() < 1e-9, "block {block} moved by {change}");
+        }
+        for step in [-0.05, 0.05] {
+            let near = Recalibration {
+                cross_covariance: (c + step).clamp(0.0, 1.0),
+                ..fitted.recalibration
+            };
+            let likelihood = metrics_with(&estimator, &chunks, near).mean_log_likelihood;
+            assert!(
+                likelihood <= fitted.log_likelihood[1],
+                "{likelihood} at {near:?}, {fitted:?}"
+            );
+        }
     }
 }

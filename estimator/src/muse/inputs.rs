@@ -4,7 +4,7 @@
 use burn::tensor::{Device, Tensor, TensorData};
 use nalgebra::{Matrix6, Vector6};
 
-use super::model::{CovarianceBase, MuseInput, Normalisation};
+use super::model::{CovarianceBase, MuseInput, Normalisation, Recalibration};
 use super::window::{ODOMETRY_FEATURE_DIM, StreamInputs, Window};
 
 /// Deviation below which a feature counts as constant (its deviation is then
@@ -51,7 +51,7 @@ fn column_moments<'a>(rows: impl Iterator<Item = &'a [f32]>, dim: usize) -> (Vec
 /// The normalisation of a training set: feature moments over every frame of
 /// `windows` (cut with `inputs`); the error scale and the L_geo precision
 /// over every frame but the anchors (whose error is zero by construction);
-/// no covariance scaling (fitted after training).
+/// no recalibration (fitted after training, if at all).
 ///
 /// # Panics
 /// When `windows` is empty (the trainer checks first).
@@ -95,7 +95,7 @@ pub fn fit_normalisation(windows: &[Window], inputs: StreamInputs) -> Normalisat
         odometry_std,
         target_scale,
         precision: precision.transpose().as_slice().to_vec(),
-        covariance_scale: 1.0,
+        recalibration: Recalibration::NONE,
     }
 }
 

@@ -137,16 +137,60 @@ pub struct Normalisation {
     /// The L_geo weighting `P` (DPC-Net): the inverse covariance of the
     /// normalised training errors, row-major 6x6.
     pub precision: Vec<f64>,
-    /// The factor `s` on every predicted covariance, `Sigma -> s Sigma`:
-    /// std scaling (Levi et al. 2022), fitted on the validation flights
-    /// after training ([`super::evaluation::fit_covariance_scale`]); 1 for
-    /// models saved before it existed.
-    #[serde(default = "unscaled")]
-    pub covariance_scale: f64,
+    /// What is done to every predicted covariance after the network
+    /// ([`Recalibration::NONE`] until `muse recalibrate`, and for models
+    /// saved before it existed).
+    #[serde(default)]
+    pub recalibration: Recalibration,
 }
 
-fn unscaled() -> f64 {
-    1.0
+/// A recalibration of predicted covariances, fitted on validation flights
+/// after training ([`super::evaluation::fit_recalibration`]):
+///
+/// ```text
+/// Sigma = [S_tt S_tr; S_rt S_rr] -> s [S_tt c S_tr; c S_rt S_rr]
+/// ```
+///
+/// (`t` translation, `r` rotation). `c` in `[0, 1]` weakens the predicted
+/// correlation between translation and rotation errors and leaves the
+/// marginals, and so the trace the ENCE bins by, as they are; the result
+/// is `c Sigma + (1 - c) blockdiag(Sigma)`, positive definite with
+/// `Sigma`. `s` is std scaling (Levi et al. 2022).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Recalibration {
+    /// `s`, the factor on the whole covariance.
+    pub scale: f64,
+    /// `c`, the factor on the translation-rotation cross-covariance.
+    pub cross_covariance: f64,
+}
+
+impl Recalibration {
+    /// Covariances as the network gives them.
+    pub const NONE: Self = Self {
+        scale: 1.0,
+        cross_covariance: 1.0,
+    };
+
+    /// `gaussian` with its covariance recalibrated (the mean as it is).
+    pub fn applied(&self, gaussian: Gaussian6) -> Gaussian6 {
+        let mut covariance = gaussian.covariance;
+        for t in 0..3 {
+            for r in 3..6 {
+                covariance[(t, r)] *= self.cross_covariance;
+                covariance[(r, t)] *= self.cross_covariance;
+            }
+        }
+        Gaussian6 {
+            mean: gaussian.mean,
+            covariance: covariance * self.scale,
+        }
+    }
+}
+
+impl Default for Recalibration {
+    fn default() -> Self {
+        Self::NONE
+    }
 }
 
 impl Normalisation {
@@ -175,13 +219,19 @@ impl Normalisation {
     /// The Gaussian over `xi` in physical units (m, rad) of one frame's
     /// network outputs: the normalised mean (6) and LDL parameters (21),
     /// with the covariance factor `factor` ([`Self::covariance_factor`]),
-    /// the covariance multiplied by [`Self::covariance_scale`].
+    /// recalibrated by [`Self::recalibration`].
     pub fn physical_gaussian(&self, mean: &[f32], ldl: &[f32], factor: &Matrix6<f64>) -> Gaussian6 {
+        self.recalibration
+            .applied(self.network_gaussian(mean, ldl, factor))
+    }
+
+    /// [`Self::physical_gaussian`] before the recalibration.
+    pub fn network_gaussian(&self, mean: &[f32], ldl: &[f32], factor: &Matrix6<f64>) -> Gaussian6 {
         let scale = Vector6::from(self.target_scale);
         let covariance = factor * covariance_from_ldl(ldl) * factor.transpose();
         Gaussian6 {
             mean: Vector6::from_fn(|k, _| f64::from(mean[k]) * scale[k]),
-            covariance: (covariance + covariance.transpose()) * (0.5 * self.covariance_scale),
+            covariance: (covariance + covariance.transpose()) * 0.5,
         }
     }
 }

@@ -9,7 +9,7 @@ use nalgebra::Matrix6;
 use super::flight::FlightRecord;
 use super::inputs::batch;
 use super::ldl::LDL_DIM;
-use super::model::{Muse, MuseConfig};
+use super::model::{Muse, MuseConfig, Recalibration};
 use super::train::{ModelDir, TrainError, load_model};
 use super::window::{WINDOW_FRAMES, Window, cut_window};
 use crate::lie::{SE3, se3};
@@ -50,13 +50,6 @@ impl MuseEstimator {
         &self.config
     }
 
-    /// Scales every covariance it predicts by `scale` from now on (in
-    /// place of the scale it was loaded with,
-    /// [`super::model::Normalisation::covariance_scale`]).
-    pub fn set_covariance_scale(&mut self, scale: f64) {
-        self.config.normalisation.covariance_scale = scale;
-    }
-
     /// The predicted Gaussian over each frame's error `xi` (`[rho; phi]`,
     /// m and rad, in the window's frame: see [`super::window`]) for each
     /// window.
@@ -64,6 +57,16 @@ impl MuseEstimator {
     /// # Panics
     /// When `windows` is empty or the windows differ in length.
     pub fn predict_batch(&self, windows: &[&Window]) -> Vec<Vec<Gaussian6>> {
+        self.predict_batch_with(windows, self.config.normalisation.recalibration)
+    }
+
+    /// [`Self::predict_batch`] with the covariances recalibrated by
+    /// `recalibration` instead of the model's own.
+    pub fn predict_batch_with(
+        &self,
+        windows: &[&Window],
+        recalibration: Recalibration,
+    ) -> Vec<Vec<Gaussian6>> {
         let config = &self.config;
         let input = batch(
             windows,
@@ -95,11 +98,13 @@ impl MuseEstimator {
                     .enumerate()
                     .map(|(i, vio_covariance)| {
                         let at = w * frames + i;
-                        normalisation.physical_gaussian(
-                            &means[at * 6..(at + 1) * 6],
-                            &ldl[at * LDL_DIM..(at + 1) * LDL_DIM],
-                            &normalisation
-                                .covariance_factor(config.spec.covariance_base, vio_covariance),
+                        recalibration.applied(
+                            normalisation.network_gaussian(
+                                &means[at * 6..(at + 1) * 6],
+                                &ldl[at * LDL_DIM..(at + 1) * LDL_DIM],
+                                &normalisation
+                                    .covariance_factor(config.spec.covariance_base, vio_covariance),
+                            ),
                         )
                     })
                     .collect()

@@ -11,8 +11,10 @@
 //! keyed by parameter ids, which [`ParamIds`] gives back to the loaded
 //! weights on resumption), `training.json` (the [`TrainingState`]) and
 //! `empirical.json` (the empirical-covariance baseline of the training set).
-//! [`recalibrate`] refits a trained model's covariance scale on flights of
-//! its choosing (`muse recalibrate`: the validation flights).
+//! [`recalibrate`] fits a trained model's covariance recalibration on
+//! flights of its caller's choosing (`muse recalibrate`: the validation
+//! flights); a resumed training drops it, as it was fitted to other
+//! weights.
 //! Every file is written beside its final name and renamed into place, so a
 //! crash leaves the previous checkpoint whole.
 
@@ -29,11 +31,14 @@ use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::evaluation::{EmpiricalCovariances, evaluation_chunks, fit_covariance_scale};
+use super::evaluation::{
+    EmpiricalCovariances, FittedRecalibration, RecalibrationFit, evaluation_chunks,
+    fit_recalibration,
+};
 use super::flight::FlightRecord;
 use super::inputs::{Batch, batch, fit_normalisation, precision_tensor};
 use super::loss::{Losses, losses};
-use super::model::{MODEL_FORMAT, ModelSpec, Muse, MuseConfig, MuseMode};
+use super::model::{MODEL_FORMAT, ModelSpec, Muse, MuseConfig, MuseMode, Recalibration};
 use super::param_ids::ParamIds;
 use super::predict::MuseEstimator;
 use super::window::{StreamInputs, WINDOW_FRAMES, Window, cut_window, window_starts};
@@ -562,7 +567,12 @@ pub fn train(
     let device = Device::flex().autodiff();
     let (mut trainer, mut state) = if let Some(mut state) = stored {
         state.options.epochs = options.epochs;
-        let (model, config) = load_model(dir, &dir.last_weights(), &device)?;
+        let (model, mut config) = load_model(dir, &dir.last_weights(), &device)?;
+        if config.normalisation.recalibration != Recalibration::NONE {
+            // Fitted to the weights before; `muse recalibrate` refits it.
+            config.normalisation.recalibration = Recalibration::NONE;
+            write_json(&dir.config(), &config)?;
+        }
         let ids: ParamIds = read_json(&dir.param_ids())?;
         let (model, unmatched) = ids.restore(model);
         if !unmatched.is_empty() {
@@ -656,20 +666,27 @@ pub fn train(
     Ok(state)
 }
 
-/// Fits the covariance scale of the best weights in `dir` on the chunks of
-/// `validation_flights` ([`fit_covariance_scale`]) and writes it into
-/// `config.json`; returns it.
+/// Fits the recalibration of the best weights in `dir` on the chunks of
+/// `flights` ([`fit_recalibration`]) and writes it into `config.json`.
 pub fn recalibrate(
     dir: &ModelDir,
-    validation_flights: &[&FlightRecord],
-) -> Result<f64, TrainError> {
-    let mut estimator = MuseEstimator::load(dir.path())?;
-    let chunks = evaluation_chunks(validation_flights, estimator.config().spec.inputs);
-    let scale =
-        fit_covariance_scale(&estimator, &chunks).map_err(|e| file_error(&dir.config(), e))?;
-    estimator.set_covariance_scale(scale);
-    write_json(&dir.config(), estimator.config())?;
-    Ok(scale)
+    flights: &[&FlightRecord],
+    fit: RecalibrationFit,
+) -> Result<FittedRecalibration, TrainError> {
+    let estimator = MuseEstimator::load(dir.path())?;
+    let chunks = evaluation_chunks(flights, estimator.config().spec.inputs);
+    if chunks.is_empty() {
+        return Err(TrainError::NoWindows {
+            kind: "validation",
+            frames: WINDOW_FRAMES,
+        });
+    }
+    let fitted =
+        fit_recalibration(&estimator, &chunks, fit).map_err(|e| file_error(&dir.config(), e))?;
+    let mut config = estimator.config().clone();
+    config.normalisation.recalibration = fitted.recalibration;
+    write_json(&dir.config(), &config)?;
+    Ok(fitted)
 }
 
 #[cfg(test)]
