@@ -339,25 +339,9 @@ pub fn calibration_table(scores: &[MethodScore]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::muse::inputs::fit_normalisation;
-    use crate::muse::model::{
-        CovarianceBase, Modalities, ModelSpec, MuseConfig, MuseMode, TokenLayout,
-    };
+    use crate::muse::model::CovarianceBase;
+    use crate::muse::predict::untrained_estimator;
     use crate::muse::synthetic::mis_scaled_flight;
-    use burn::tensor::Device;
-
-    fn untrained(windows: &[Window], base: CovarianceBase) -> MuseEstimator {
-        let inputs = StreamInputs::PRETRAINED;
-        let spec = ModelSpec {
-            mode: MuseMode::NonZeroMean,
-            layout: TokenLayout::Concatenated,
-            modalities: Modalities::ALL,
-            inputs,
-            covariance_base: base,
-        };
-        let config = MuseConfig::paper(spec, fit_normalisation(windows, inputs), "test".into());
-        MuseEstimator::new(config.init(&Device::flex()), config)
-    }
 
     fn metrics_with(
         estimator: &MuseEstimator,
@@ -380,7 +364,7 @@ mod tests {
         let inputs = StreamInputs::PRETRAINED;
         let training = mis_scaled_flight("training", 300, 0.05, 0.002, 4);
         let held_out = mis_scaled_flight("held out", 300, 0.08, 0.002, 5);
-        let estimator = untrained(
+        let estimator = untrained_estimator(
             &evaluation_chunks(&[&training], inputs),
             CovarianceBase::Free,
         );
@@ -435,7 +419,7 @@ mod tests {
             frame.vio_covariance = covariance;
         }
         let chunks = evaluation_chunks(&[&flight], inputs);
-        let estimator = untrained(&chunks, CovarianceBase::Filter);
+        let estimator = untrained_estimator(&chunks, CovarianceBase::Filter);
         let fitted = fit_recalibration(&estimator, &chunks, RecalibrationFit::CrossCovariance)
             .expect("fitted");
         let c = fitted.recalibration.cross_covariance;

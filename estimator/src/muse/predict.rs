@@ -183,13 +183,33 @@ pub fn correct_flight(estimator: &MuseEstimator, flight: &FlightRecord) -> Vec<C
     corrected
 }
 
+/// A freshly initialised model (zero decoders: it predicts its covariance
+/// base and a zero mean) of the paper's sizes and switches, on the
+/// covariance base `base`, normalised on `windows`.
+#[cfg(test)]
+pub(crate) fn untrained_estimator(
+    windows: &[Window],
+    base: super::model::CovarianceBase,
+) -> MuseEstimator {
+    use super::model::{Modalities, ModelSpec, MuseMode, TokenLayout};
+    use super::window::StreamInputs;
+    let inputs = StreamInputs::PRETRAINED;
+    let spec = ModelSpec {
+        mode: MuseMode::NonZeroMean,
+        layout: TokenLayout::Concatenated,
+        modalities: Modalities::ALL,
+        inputs,
+        covariance_base: base,
+    };
+    let normalisation = super::inputs::fit_normalisation(windows, inputs);
+    let config = MuseConfig::paper(spec, normalisation, "test".into());
+    MuseEstimator::new(config.init(&Device::flex()), config)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::muse::inputs::fit_normalisation;
-    use crate::muse::model::{
-        BASE_VARIANCE_FLOOR, CovarianceBase, Modalities, ModelSpec, MuseMode, TokenLayout,
-    };
+    use crate::muse::model::{BASE_VARIANCE_FLOOR, CovarianceBase};
     use crate::muse::synthetic::mis_scaled_flight;
     use crate::muse::window::{StreamInputs, with_eigenvalues_floored};
     use nalgebra::Vector6;
@@ -206,17 +226,8 @@ mod tests {
         let inputs = StreamInputs::PRETRAINED;
         let window = cut_window(&flight, 0, 20, inputs);
         for base in [CovarianceBase::Free, CovarianceBase::Filter] {
-            let spec = ModelSpec {
-                mode: MuseMode::NonZeroMean,
-                layout: TokenLayout::Concatenated,
-                modalities: Modalities::ALL,
-                inputs,
-                covariance_base: base,
-            };
-            let normalisation = fit_normalisation(std::slice::from_ref(&window), inputs);
-            let scale = Vector6::from(normalisation.target_scale);
-            let config = MuseConfig::paper(spec, normalisation, "test".into());
-            let estimator = MuseEstimator::new(config.init(&Device::flex()), config);
+            let estimator = untrained_estimator(std::slice::from_ref(&window), base);
+            let scale = Vector6::from(estimator.config().normalisation.target_scale);
             for (prediction, vio) in estimator
                 .predict(&window)
                 .iter()
