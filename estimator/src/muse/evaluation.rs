@@ -13,6 +13,10 @@
 //! - `empirical covariance`: no correction; a zero-mean Gaussian fitted per
 //!   frame index over the training chunks (the paper's empirical baseline).
 //! - `MUSE`: the model's mean and covariance.
+//!
+//! The same chunks of validation flights fit a model's covariance
+//! recalibration ([`fit_recalibration`]); the tables here print the
+//! metrics, the NEES by block and the ENCE bins.
 
 use nalgebra::Matrix6;
 use serde::{Deserialize, Serialize};
@@ -126,14 +130,22 @@ pub fn score_methods(
     }
     scores.push(MethodScore {
         method: "MUSE",
-        metrics: UncertaintyMetrics::evaluate(&muse_outcomes(estimator, chunks))?,
+        metrics: UncertaintyMetrics::evaluate(&muse_outcomes(
+            estimator,
+            chunks,
+            estimator.config().normalisation.recalibration,
+        ))?,
     });
     Ok(scores)
 }
 
-/// MUSE's scored frames of each chunk.
-fn muse_outcomes(estimator: &MuseEstimator, chunks: &[Window]) -> Vec<Vec<FrameOutcome>> {
-    let recalibration = estimator.config().normalisation.recalibration;
+/// MUSE's scored frames of each chunk, its covariances recalibrated by
+/// `recalibration`.
+fn muse_outcomes(
+    estimator: &MuseEstimator,
+    chunks: &[Window],
+    recalibration: Recalibration,
+) -> Vec<Vec<FrameOutcome>> {
     chunks
         .iter()
         .zip(predictions(estimator, chunks, recalibration))
@@ -348,12 +360,8 @@ mod tests {
         chunks: &[Window],
         recalibration: Recalibration,
     ) -> UncertaintyMetrics {
-        let scored: Vec<Vec<FrameOutcome>> = chunks
-            .iter()
-            .zip(predictions(estimator, chunks, recalibration))
-            .map(|(window, predictions)| outcomes(window, |i| predictions[i]))
-            .collect();
-        UncertaintyMetrics::evaluate(&scored).expect("scored")
+        UncertaintyMetrics::evaluate(&muse_outcomes(estimator, chunks, recalibration))
+            .expect("scored")
     }
 
     #[test]
