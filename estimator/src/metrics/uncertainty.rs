@@ -23,10 +23,11 @@
 //! rotation error (GEO) of the corrected poses, the mean log-likelihood
 //! (LL) of `xi` under the prediction, the mean NEES and whether it lies in
 //! the 95 % band of a consistent estimator, the mean NEES of the
-//! translation and of the rotation under their marginals, and the fraction of frames
-//! inside the 1, 2 and 3-sigma ellipsoids. Over all chunks
+//! translation and of the rotation under their marginals, and the fraction
+//! of frames inside the 1, 2 and 3-sigma ellipsoids. Over all chunks
 //! ([`UncertaintyMetrics`]): the mean of each per-chunk value, the coverage
-//! over all frames, and the ENCE of Levi et al. over all frames ([`ence`]).
+//! over all frames, and the ENCE of Levi et al. over all frames ([`ence`])
+//! with its bins ([`calibration_bins`], a reliability diagram's points).
 //!
 //! References: the MUSE paper (eq. 1-3 for the error convention, its
 //! evaluation section for the metrics and the empirical baseline);
