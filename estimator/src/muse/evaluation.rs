@@ -146,25 +146,35 @@ fn muse_outcomes(
     chunks: &[Window],
     recalibration: Recalibration,
 ) -> Vec<Vec<FrameOutcome>> {
+    recalibrated_outcomes(
+        chunks,
+        &network_predictions(estimator, chunks),
+        recalibration,
+    )
+}
+
+/// The scored frames of each chunk under the network's Gaussians `network`
+/// recalibrated by `recalibration`.
+fn recalibrated_outcomes(
+    chunks: &[Window],
+    network: &[Vec<Gaussian6>],
+    recalibration: Recalibration,
+) -> Vec<Vec<FrameOutcome>> {
     chunks
         .iter()
-        .zip(predictions(estimator, chunks, recalibration))
-        .map(|(window, predictions)| outcomes(window, |i| predictions[i]))
+        .zip(network)
+        .map(|(window, predictions)| outcomes(window, |i| recalibration.applied(predictions[i])))
         .collect()
 }
 
-/// MUSE's Gaussians for each chunk, recalibrated by `recalibration`,
-/// predicted 32 chunks at a time.
-fn predictions(
-    estimator: &MuseEstimator,
-    chunks: &[Window],
-    recalibration: Recalibration,
-) -> Vec<Vec<Gaussian6>> {
+/// MUSE's Gaussians for each chunk before any recalibration, predicted 32
+/// chunks at a time.
+fn network_predictions(estimator: &MuseEstimator, chunks: &[Window]) -> Vec<Vec<Gaussian6>> {
     chunks
         .chunks(32)
         .flat_map(|group| {
             let refs: Vec<&Window> = group.iter().collect();
-            estimator.predict_batch_with(&refs, recalibration)
+            estimator.predict_batch_with(&refs, Recalibration::NONE)
         })
         .collect()
 }
@@ -204,16 +214,9 @@ pub fn fit_recalibration(
     chunks: &[Window],
     fit: RecalibrationFit,
 ) -> Result<FittedRecalibration, UncertaintyError> {
-    let network = predictions(estimator, chunks, Recalibration::NONE);
+    let network = network_predictions(estimator, chunks);
     let evaluate = |recalibration: Recalibration| {
-        let scored: Vec<Vec<FrameOutcome>> = chunks
-            .iter()
-            .zip(&network)
-            .map(|(window, predictions)| {
-                outcomes(window, |i| recalibration.applied(predictions[i]))
-            })
-            .collect();
-        UncertaintyMetrics::evaluate(&scored)
+        UncertaintyMetrics::evaluate(&recalibrated_outcomes(chunks, &network, recalibration))
     };
     let best_at = |cross_covariance: f64| {
         let unscaled = Recalibration {
