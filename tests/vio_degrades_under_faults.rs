@@ -1,5 +1,6 @@
 //! Each fault, injected into the same flight with the same seed, makes the
-//! VIO drift more across the fault window than the clean run does, and its
+//! VIO drift more across the fault window than the clean run does (the
+//! mildest, lighting flicker, on average over three seeds), and its
 //! covariance shows it: it grows more over the window where the VIO loses
 //! features (or IMU samples, or gates out time-shifted features), and its
 //! NEES rises where the fault fools the VIO (an occluder whose features
@@ -20,9 +21,14 @@ const DURATION_S: f64 = 30.0;
 /// The fault window, seconds.
 const WINDOW_S: (f64, f64) = (12.0, 16.0);
 
-fn fly(name: &str, faults_toml: &str) -> VioRun {
+/// Flies the shipped scenario `name` with the faults of `faults_toml` in the
+/// window, with the scenario's own seed or `seed`.
+fn fly(name: &str, faults_toml: &str, seed: Option<u64>) -> VioRun {
     let mut scenario = common::scenario_with_cameras(name);
     scenario.duration_s = DURATION_S;
+    if let Some(seed) = seed {
+        scenario.seed = seed;
+    }
     if !faults_toml.is_empty() {
         let text = format!(
             "name = \"f\"\nduration_s = {DURATION_S}\n[trajectory]\nkind = \"hover\"\n[[faults]]\nstart_s = {}\nend_s = {}\n{faults_toml}",
@@ -40,7 +46,7 @@ fn clean(name: &str) -> &'static VioRun {
     static CIRCLE: OnceLock<VioRun> = OnceLock::new();
     static HOVER: OnceLock<VioRun> = OnceLock::new();
     let cell = if name == "circle" { &CIRCLE } else { &HOVER };
-    cell.get_or_init(|| fly(name, ""))
+    cell.get_or_init(|| fly(name, "", None))
 }
 
 /// What a fault window did to a run.
@@ -107,7 +113,7 @@ enum Shows {
 
 fn assert_worse(name: &str, kind: &str, faults_toml: &str, shows: Shows) {
     let clean = window_effect(clean(name));
-    let faulted = window_effect(&fly(name, faults_toml));
+    let faulted = window_effect(&fly(name, faults_toml, None));
     println!("{kind}: clean {clean:.4?}, faulted {faulted:.4?}");
     assert!(
         faulted.drift_m > clean.drift_m,
@@ -148,6 +154,42 @@ fn lighting_blackout() {
         "lighting blackout",
         "kind = \"lighting\"\nmode = \"blackout\"\n",
         Shows::Growth,
+    );
+}
+
+/// Flicker down to a tenth of the light, at 5 Hz: the VIO tracks through
+/// most of it, so on one flight the extra drift can hide inside the spread
+/// the seed alone gives the clean drift (on the circle's own seed 1 it is
+/// 3.28 cm flickered against 3.31 cm clean), but over flights it is worse
+/// (seeds 1 to 11: worse on 10, by 1.5 cm on average, against clean drifts
+/// of 0.4 to 3.9 cm). So this test compares the mean over seeds 1 to 3;
+/// the covariance grows more on each flight (about twice the clean growth).
+#[test]
+fn lighting_flicker() {
+    const SEEDS: [u64; 3] = [1, 2, 3];
+    let flicker = "kind = \"lighting\"\nmode = \"flicker\"\nfrequency_hz = 5.0\nintensity = 0.9\n";
+    let effects: Vec<(WindowEffect, WindowEffect)> = SEEDS
+        .iter()
+        .map(|&seed| {
+            let clean = window_effect(&fly("circle", "", Some(seed)));
+            let faulted = window_effect(&fly("circle", flicker, Some(seed)));
+            println!("lighting flicker, seed {seed}: clean {clean:.4?}, faulted {faulted:.4?}");
+            assert!(
+                faulted.sigma_growth_m > clean.sigma_growth_m,
+                "seed {seed}: the position sigma grew by {:.4} m, no more than the clean {:.4} m",
+                faulted.sigma_growth_m,
+                clean.sigma_growth_m
+            );
+            (clean, faulted)
+        })
+        .collect();
+    let mean_drift = |pick: fn(&(WindowEffect, WindowEffect)) -> f64| {
+        effects.iter().map(pick).sum::<f64>() / effects.len() as f64
+    };
+    let (clean, faulted) = (mean_drift(|e| e.0.drift_m), mean_drift(|e| e.1.drift_m));
+    assert!(
+        faulted > clean,
+        "mean drift over seeds {SEEDS:?}: flickered {faulted:.4} m is not worse than clean {clean:.4} m"
     );
 }
 
