@@ -1,5 +1,5 @@
 //! Which vector instructions the hand-written kernels run on (the scan, the
-//! convolution, the stream): each is compiled for every [`Simd`] level and
+//! convolution, the stream, and the simulator's image formation): each is compiled for every [`Simd`] level and
 //! the level is chosen at run time, so that one binary runs on any x86-64
 //! and uses AVX-512 where the CPU has it. The levels give the same bits:
 //! the kernels spell out every fused multiply-add (`mul_add`, a library
@@ -46,8 +46,11 @@ impl Simd {
 
 /// Runs `$body` compiled for `$simd`, or for the widest level below it that
 /// the CPU runs. `$body` must be `#[inline(always)]`, with everything hot it
-/// calls, so that it is compiled inside each level's function.
-macro_rules! with_simd {
+/// calls, so that it is compiled inside each level's function. Exported
+/// (as [`with_simd`]) for the simulator's image formation.
+#[doc(hidden)]
+#[macro_export]
+macro_rules! __with_simd {
     ($simd:expr, $body:ident, ($($arg:ident: $ty:ty),*) -> $ret:ty) => {{
         #[cfg(target_arch = "x86_64")]
         #[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
@@ -75,4 +78,5 @@ macro_rules! with_simd {
         $body($($arg),*)
     }};
 }
-pub(crate) use with_simd;
+#[doc(inline)]
+pub use crate::__with_simd as with_simd;

@@ -21,7 +21,9 @@ use self::rig::CameraSpec;
 use self::sensor::{Exposure, SensorModel, splitmix64};
 use crate::dynamics::arena::Arena;
 use crate::faults::FaultInjector;
-use crate::render::{DynamicBox, LightingSpec, RenderError, Renderer, TYPICAL_RADIANCE, View};
+use crate::render::{
+    DynamicBox, LightingSpec, RadianceImage, RenderError, Renderer, TYPICAL_RADIANCE, View,
+};
 
 /// Depth assumed when converting translation into image motion to choose
 /// the number of blur sub-frames, m (a typical distance to the walls).
@@ -243,17 +245,18 @@ impl StereoCamera {
         let exposure = Exposure {
             read_noise_factor: effects.read_noise_factor,
         };
-        let mut images = radiance.iter().take(2).enumerate().map(|(eye, image)| {
-            let key = splitmix64(self.seed ^ splitmix64(frame_index.wrapping_mul(2) + eye as u64));
+        let [left_radiance, right_radiance, ..] = radiance.as_slice() else {
+            return Err(CameraPipelineError::MissingImages(radiance.len()));
+        };
+        let expose = |eye: u64, image: &RadianceImage| {
+            let key = splitmix64(self.seed ^ splitmix64(frame_index.wrapping_mul(2) + eye));
             match &self.distortion {
                 Some(map) => self.sensor.expose(&map.apply(image), &exposure, key),
                 None => self.sensor.expose(image, &exposure, key),
             }
-        });
-        let (left, right) = match (images.next(), images.next()) {
-            (Some(l), Some(r)) => (l, r),
-            _ => return Err(CameraPipelineError::MissingImages(radiance.len())),
         };
+        // The eyes side by side: the renderer's threads are idle by now.
+        let (left, right) = rayon::join(|| expose(0, left_radiance), || expose(1, right_radiance));
         Ok(StereoImages {
             frame_index,
             timestamp_ns: nominal_ns + effects.timestamp_offset_ns,

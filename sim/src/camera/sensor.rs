@@ -22,6 +22,7 @@
 use super::rig::CameraSpec;
 use crate::render::RadianceImage;
 use muse_estimator::data::GrayImage;
+use muse_estimator::muse::simd::{Simd, with_simd};
 
 /// Scale of the Irwin-Hall sum of four bytes to unit variance:
 /// `1 / sqrt(4 * (256^2 - 1) / 12)`.
@@ -88,44 +89,98 @@ impl SensorModel {
         noise_key: u64,
     ) -> GrayImage {
         debug_assert_eq!((radiance.width, radiance.height), (self.width, self.height));
-        let read_sigma = (self.read_noise * exposure.read_noise_factor) as f32;
-        let full_well = self.full_well as f32;
-        let to_level = 255.0 / full_well;
-        let inverse_gamma = self.inverse_gamma as f32;
         let key = splitmix64(noise_key);
-        let (shot_key, read_key) = (key as u32, (key >> 32) as u32);
         let n = radiance.pixels.len().min(self.electrons_per_radiance.len());
-        let mut electrons = vec![0.0f32; n];
-        // Plain indexed arithmetic over slices, so the compiler vectorises it.
-        for (i, ((e, &l), &k)) in electrons
-            .iter_mut()
-            .zip(&radiance.pixels[..n])
-            .zip(&self.electrons_per_radiance[..n])
-            .enumerate()
-        {
-            let signal = (l.max(0.0) * k).min(4.0 * full_well);
-            let shot = byte_sum_normal(hash32(i as u32 ^ shot_key));
-            let read = byte_sum_normal(hash32(i as u32 ^ read_key));
-            *e = (signal + signal.sqrt() * shot + read_sigma * read)
-                .max(0.0)
-                .min(full_well);
-        }
-        // Non-negative levels, so adding one half and truncating rounds.
-        let pixels: Vec<u8> = if inverse_gamma == 1.0 {
-            electrons
-                .iter()
-                .map(|&e| (e * to_level + 0.5) as i32 as u8)
-                .collect()
-        } else {
-            electrons
-                .iter()
-                .map(|&e| (255.0 * (e / full_well).powf(inverse_gamma) + 0.5) as i32 as u8)
-                .collect()
+        let mut pixels = vec![0u8; n];
+        let settings = PixelSettings {
+            shot_key: key as u32,
+            read_key: (key >> 32) as u32,
+            read_sigma: (self.read_noise * exposure.read_noise_factor) as f32,
+            full_well: self.full_well as f32,
+            inverse_gamma: self.inverse_gamma as f32,
         };
+        form_pixels(
+            Simd::best(),
+            &radiance.pixels[..n],
+            &self.electrons_per_radiance[..n],
+            &settings,
+            &mut pixels,
+        );
         GrayImage {
             width: self.width,
             height: self.height,
             pixels,
+        }
+    }
+}
+
+/// What [`form_pixels`] needs besides the images.
+struct PixelSettings {
+    /// Keys of the shot- and read-noise hashes.
+    shot_key: u32,
+    read_key: u32,
+    /// Read noise, electrons (the image-noise fault's factor included).
+    read_sigma: f32,
+    full_well: f32,
+    inverse_gamma: f32,
+}
+
+/// Each pixel's level from its radiance and its electrons per unit
+/// radiance (module doc), compiled for `simd` (in use, the widest level
+/// the CPU runs): the hashes are 32-bit integer products, which the x86-64
+/// baseline cannot vectorise (SSE2 has no 32-bit multiply), and every level
+/// gives the same bits (no fused multiply-add is spelled out, and none is
+/// contracted).
+fn form_pixels(
+    simd: Simd,
+    radiance: &[f32],
+    electrons_per_radiance: &[f32],
+    settings: &PixelSettings,
+    pixels: &mut [u8],
+) {
+    with_simd!(simd, form_pixels_body, (radiance: &[f32], electrons_per_radiance: &[f32], settings: &PixelSettings, pixels: &mut [u8]) -> ())
+}
+
+#[inline(always)]
+fn form_pixels_body(
+    radiance: &[f32],
+    electrons_per_radiance: &[f32],
+    settings: &PixelSettings,
+    pixels: &mut [u8],
+) {
+    let &PixelSettings {
+        shot_key,
+        read_key,
+        read_sigma,
+        full_well,
+        inverse_gamma,
+    } = settings;
+    let to_level = 255.0 / full_well;
+    // Plain arithmetic over slices, so the compiler vectorises it; the
+    // gamma branch waits for the second loop, which would not vectorise
+    // with it inside the first.
+    let mut electrons = vec![0.0f32; pixels.len()];
+    for (i, ((e, &l), &k)) in electrons
+        .iter_mut()
+        .zip(radiance)
+        .zip(electrons_per_radiance)
+        .enumerate()
+    {
+        let signal = (l.max(0.0) * k).min(4.0 * full_well);
+        let shot = byte_sum_normal(hash32(i as u32 ^ shot_key));
+        let read = byte_sum_normal(hash32(i as u32 ^ read_key));
+        *e = (signal + signal.sqrt() * shot + read_sigma * read)
+            .max(0.0)
+            .min(full_well);
+    }
+    // Non-negative levels, so adding one half and truncating rounds.
+    if inverse_gamma == 1.0 {
+        for (p, &e) in pixels.iter_mut().zip(&electrons) {
+            *p = (e * to_level + 0.5) as i32 as u8;
+        }
+    } else {
+        for (p, &e) in pixels.iter_mut().zip(&electrons) {
+            *p = (255.0 * (e / full_well).powf(inverse_gamma) + 0.5) as i32 as u8;
         }
     }
 }
@@ -140,6 +195,7 @@ pub fn splitmix64(x: u64) -> u64 {
 
 /// The murmur3 32-bit finaliser of `x + golden ratio`: a cheap, well-mixed
 /// hash that vectorises.
+#[inline(always)]
 fn hash32(x: u32) -> u32 {
     let mut h = x.wrapping_add(0x9E37_79B9);
     h ^= h >> 16;
@@ -151,6 +207,7 @@ fn hash32(x: u32) -> u32 {
 
 /// A standard-normal draw from 32 random bits: the sum of the four bytes
 /// (Irwin-Hall, mean 510) centred and scaled to unit variance.
+#[inline(always)]
 fn byte_sum_normal(bits: u32) -> f32 {
     let sum = (bits & 0xFF) + ((bits >> 8) & 0xFF) + ((bits >> 16) & 0xFF) + (bits >> 24);
     (sum as f32 - 510.0) * BYTE_SUM_TO_NORMAL
@@ -268,5 +325,47 @@ mod tests {
         assert!(dark.pixels.iter().all(|&p| p <= 2));
         let bright = sensor.expose(&flat(&spec, 100.0), &nominal(), 3);
         assert!(bright.pixels.iter().all(|&p| p == 255));
+    }
+
+    #[test]
+    fn every_simd_level_forms_the_same_bits() {
+        let spec = CameraSpec::default();
+        let sensor = SensorModel::new(&spec, 1.0);
+        // Radiance across the range, negatives and overflow included.
+        let radiance: Vec<f32> = (0..sensor.electrons_per_radiance.len())
+            .map(|i| ((i * 7919) % 1013) as f32 / 300.0 - 0.5)
+            .collect();
+        for inverse_gamma in [1.0, 1.0 / 2.2] {
+            let settings = PixelSettings {
+                shot_key: 0x1234_5678,
+                read_key: 0x9abc_def0,
+                read_sigma: 3.0,
+                full_well: spec.full_well_electrons as f32,
+                inverse_gamma,
+            };
+            let formed: Vec<Vec<u8>> = Simd::available()
+                .into_iter()
+                .map(|simd| {
+                    let mut pixels = vec![0; radiance.len()];
+                    form_pixels(
+                        simd,
+                        &radiance,
+                        &sensor.electrons_per_radiance,
+                        &settings,
+                        &mut pixels,
+                    );
+                    pixels
+                })
+                .collect();
+            assert!(
+                formed.iter().all(|p| p == &formed[0]),
+                "gamma 1 / {inverse_gamma}"
+            );
+            let levels = formed[0]
+                .iter()
+                .collect::<std::collections::BTreeSet<_>>()
+                .len();
+            assert!(levels > 200, "only {levels} levels");
+        }
     }
 }
