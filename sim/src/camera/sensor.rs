@@ -176,13 +176,22 @@ fn form_pixels_body(
     // Non-negative levels, so adding one half and truncating rounds.
     if inverse_gamma == 1.0 {
         for (p, &e) in pixels.iter_mut().zip(&electrons) {
-            *p = (e * to_level + 0.5) as i32 as u8;
+            *p = truncate_to_level(e * to_level + 0.5);
         }
     } else {
         for (p, &e) in pixels.iter_mut().zip(&electrons) {
             *p = (255.0 * (e / full_well).powf(inverse_gamma) + 0.5) as i32 as u8;
         }
     }
+}
+
+/// `x as i32 as u8` for `x` in `[0, 2^23)`, in float arithmetic that
+/// vectorises (the saturating cast does not, and cost more than the rest of
+/// the image formation): `floor(x) + 2^23` is exact, and its low mantissa
+/// bits are `floor(x)`.
+#[inline(always)]
+fn truncate_to_level(x: f32) -> u8 {
+    (x.floor() + 8_388_608.0).to_bits() as u8
 }
 
 /// SplitMix64 (Steele, Lea and Flood 2014): a fast, well-mixed 64-bit hash.
@@ -325,6 +334,17 @@ mod tests {
         assert!(dark.pixels.iter().all(|&p| p <= 2));
         let bright = sensor.expose(&flat(&spec, 100.0), &nominal(), 3);
         assert!(bright.pixels.iter().all(|&p| p == 255));
+    }
+
+    #[test]
+    fn truncation_to_a_level_is_the_integer_cast() {
+        let mut x = 0.0f32;
+        while x < 300.0 {
+            for v in [x, x.next_up(), x.next_down().max(0.0)] {
+                assert_eq!(truncate_to_level(v), v as i32 as u8, "{v}");
+            }
+            x += 1.0 / 64.0;
+        }
     }
 
     #[test]
