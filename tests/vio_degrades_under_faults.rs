@@ -121,6 +121,12 @@ fn assert_worse(name: &str, kind: &str, faults_toml: &str, shows: Shows) {
         faulted.drift_m,
         clean.drift_m
     );
+    assert_covariance_shows(kind, &clean, &faulted, shows);
+}
+
+/// Asserts that the faulted run's covariance shows the fault as `shows`
+/// says, against the clean run's.
+fn assert_covariance_shows(kind: &str, clean: &WindowEffect, faulted: &WindowEffect, shows: Shows) {
     match shows {
         Shows::Growth => assert!(
             faulted.sigma_growth_m > clean.sigma_growth_m,
@@ -173,13 +179,9 @@ fn lighting_flicker() {
         .map(|&seed| {
             let clean = window_effect(&fly("circle", "", Some(seed)));
             let faulted = window_effect(&fly("circle", flicker, Some(seed)));
-            println!("lighting flicker, seed {seed}: clean {clean:.4?}, faulted {faulted:.4?}");
-            assert!(
-                faulted.sigma_growth_m > clean.sigma_growth_m,
-                "seed {seed}: the position sigma grew by {:.4} m, no more than the clean {:.4} m",
-                faulted.sigma_growth_m,
-                clean.sigma_growth_m
-            );
+            let kind = format!("lighting flicker, seed {seed}");
+            println!("{kind}: clean {clean:.4?}, faulted {faulted:.4?}");
+            assert_covariance_shows(&kind, &clean, &faulted, Shows::Growth);
             (clean, faulted)
         })
         .collect();

@@ -157,8 +157,8 @@ fn form_pixels_body(
     } = settings;
     let to_level = 255.0 / full_well;
     // Plain arithmetic over slices, so the compiler vectorises it; the
-    // gamma branch waits for the second loop, which would not vectorise
-    // with it inside the first.
+    // rounding is a second loop, so that its gamma branch does not keep
+    // this one from vectorising.
     let mut electrons = vec![0.0f32; pixels.len()];
     for (i, ((e, &l), &k)) in electrons
         .iter_mut()
