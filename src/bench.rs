@@ -353,11 +353,7 @@ fn bench_encoders(pool: &rayon::ThreadPool, repeats: usize) -> Result<()> {
     let (keypoint_ms, inertial_ms) = pool.install(|| {
         let keypoint = time(&|| {
             let pair = (Thumbnail::of(&image), Thumbnail::of(&image));
-            std::hint::black_box(
-                encoders
-                    .keypoint
-                    .stereo_features(&[pair], encoders.device()),
-            );
+            std::hint::black_box(encoders.keypoint.stereo_features(&[pair]));
         });
         let inertial = time(&|| {
             let windows = std::slice::from_ref(&window);

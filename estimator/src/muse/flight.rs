@@ -191,7 +191,7 @@ pub fn load_flight(
             .iter()
             .map(|f| (f.left_thumbnail.clone(), f.right_thumbnail.clone()))
             .collect();
-        image_features.extend(encoders.keypoint.stereo_features(&pairs, encoders.device()));
+        image_features.extend(encoders.keypoint.stereo_features(&pairs));
     }
     let mut imu_features = Vec::with_capacity(observed.len());
     for chunk in observed.chunks(ENCODER_BATCH) {

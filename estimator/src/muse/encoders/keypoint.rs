@@ -26,7 +26,9 @@ use burn::tensor::activation::{log_softmax, relu};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use kornia_image::{Image, ImageSize};
 use kornia_imgproc::features::FastDetector;
+use rayon::prelude::*;
 
+use super::keypoint_kernel::{Conv3x3, encode_thumbnail};
 use crate::data::GrayImage;
 
 /// Thumbnail width, pixels: every image is box-filtered onto this grid (a
@@ -222,29 +224,53 @@ impl KeypointEncoder {
     /// The [`KEYPOINT_FEATURE_DIM`] features of each stereo pair (left,
     /// right thumbnails): per eye, each last-layer channel's mean over the
     /// cells, then its maximum.
+    /// Runs [`Self::encode`] through [`super::keypoint_kernel`] (the same
+    /// values up to the order of summation, several times faster), the
+    /// pairs spread over rayon's threads.
     pub fn stereo_features(
         &self,
         pairs: &[(Thumbnail, Thumbnail)],
-        device: &Device,
     ) -> Vec<[f32; KEYPOINT_FEATURE_DIM]> {
-        if pairs.is_empty() {
-            return Vec::new();
-        }
-        let images = thumbnails_tensor(pairs.iter().flat_map(|(l, r)| [l, r]), device);
-        let map = self.encode(images);
-        let [eyes, channels, rows, cols] = map.dims();
-        let flat = map.reshape([eyes, channels, rows * cols]);
-        let mean = flat.clone().mean_dim(2).reshape([eyes, channels]);
-        let max = flat.max_dim(2).reshape([eyes, channels]);
-        let values = Tensor::cat(vec![mean, max], 1)
-            .reshape([pairs.len(), KEYPOINT_FEATURE_DIM])
-            .into_data()
-            .try_to_vec::<f32>()
-            .unwrap_or_default();
-        values
-            .chunks_exact(KEYPOINT_FEATURE_DIM)
-            .map(|row| std::array::from_fn(|k| row[k]))
+        let layers: Vec<Conv3x3> = self.convs.iter().map(Conv3x3::of).collect();
+        pairs
+            .par_iter()
+            .map(|(left, right)| {
+                let mut features = [0.0f32; KEYPOINT_FEATURE_DIM];
+                for (eye, thumbnail) in features
+                    .chunks_exact_mut(2 * ENCODER_CHANNELS)
+                    .zip([left, right])
+                {
+                    let map =
+                        encode_thumbnail(&layers, &thumbnail.0, THUMBNAIL_HEIGHT, THUMBNAIL_WIDTH);
+                    let (means, maxima) = eye.split_at_mut(ENCODER_CHANNELS);
+                    for ((mean, max), channel) in means
+                        .iter_mut()
+                        .zip(maxima)
+                        .zip(map.chunks_exact(CELLS_X * CELLS_Y))
+                    {
+                        *mean = channel.iter().sum::<f32>() / channel.len() as f32;
+                        *max = channel.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                    }
+                }
+                features
+            })
             .collect()
+    }
+}
+
+impl Conv3x3 {
+    fn of(conv: &Conv2d) -> Self {
+        let [outputs, inputs, _, _] = conv.weight.val().dims();
+        let values = |tensor: Tensor<1>| tensor.into_data().try_to_vec::<f32>().unwrap_or_default();
+        Self {
+            inputs,
+            outputs,
+            weight: values(conv.weight.val().reshape([outputs * inputs * 9])),
+            bias: conv
+                .bias
+                .as_ref()
+                .map_or_else(|| vec![0.0; outputs], |bias| values(bias.val())),
+        }
     }
 }
 
@@ -435,13 +461,10 @@ mod tests {
                 .map(|k| ((k * 37 % 11) as f32) / 10.0)
                 .collect(),
         );
-        let features = encoder.stereo_features(
-            &[
-                (dark.clone(), textured.clone()),
-                (textured.clone(), dark.clone()),
-            ],
-            &device,
-        );
+        let features = encoder.stereo_features(&[
+            (dark.clone(), textured.clone()),
+            (textured.clone(), dark.clone()),
+        ]);
         assert_eq!(features.len(), 2);
         let c = ENCODER_CHANNELS;
         // The halves swap with the eyes.
@@ -452,6 +475,46 @@ mod tests {
                 assert!(eye[k] >= 0.0, "ReLU features are non-negative");
             }
         }
-        assert!(encoder.stereo_features(&[], &device).is_empty());
+        assert!(encoder.stereo_features(&[]).is_empty());
+    }
+
+    #[test]
+    fn stereo_features_are_the_burn_encoders_means_and_maxima() {
+        let device = Device::flex();
+        device.seed(11);
+        let encoder = KeypointEncoder::new(&device);
+        let thumbnails: Vec<Thumbnail> = (0..4)
+            .map(|seed| {
+                Thumbnail(
+                    (0..THUMBNAIL_WIDTH * THUMBNAIL_HEIGHT)
+                        .map(|k| ((k * (31 + 6 * seed) % 97) as f32) / 96.0)
+                        .collect(),
+                )
+            })
+            .collect();
+        let pairs = [
+            (thumbnails[0].clone(), thumbnails[1].clone()),
+            (thumbnails[2].clone(), thumbnails[3].clone()),
+        ];
+        let map = encoder.encode(thumbnails_tensor(thumbnails.iter(), &device));
+        let [eyes, channels, rows, cols] = map.dims();
+        let flat = map.reshape([eyes, channels, rows * cols]);
+        let mean = flat.clone().mean_dim(2).reshape([eyes, channels]);
+        let max = flat.max_dim(2).reshape([eyes, channels]);
+        let expected = Tensor::cat(vec![mean, max], 1)
+            .reshape([pairs.len() * KEYPOINT_FEATURE_DIM])
+            .into_data()
+            .try_to_vec::<f32>()
+            .expect("f32 features");
+        let features: Vec<f32> = encoder.stereo_features(&pairs).concat();
+        assert_eq!(features.len(), expected.len());
+        let largest = expected.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        assert!(largest > 0.01, "features all near zero: {largest}");
+        for (k, (got, want)) in features.iter().zip(&expected).enumerate() {
+            assert!(
+                (got - want).abs() <= 1e-5 * largest.max(1.0),
+                "feature {k}: {got} against burn's {want}"
+            );
+        }
     }
 }

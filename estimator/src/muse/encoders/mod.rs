@@ -14,6 +14,7 @@
 
 pub mod inertial;
 pub mod keypoint;
+mod keypoint_kernel;
 pub mod pretrain;
 pub mod samples;
 
