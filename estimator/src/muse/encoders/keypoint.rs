@@ -224,6 +224,7 @@ impl KeypointEncoder {
     /// The [`KEYPOINT_FEATURE_DIM`] features of each stereo pair (left,
     /// right thumbnails): per eye, each last-layer channel's mean over the
     /// cells, then its maximum.
+    ///
     /// Runs [`Self::encode`] through [`super::keypoint_kernel`] (the same
     /// values up to the order of summation, several times faster), the
     /// pairs spread over rayon's threads.
@@ -259,8 +260,10 @@ impl KeypointEncoder {
 }
 
 impl Conv3x3 {
+    /// The weights of one of the encoder's 3x3 convolutions.
     fn of(conv: &Conv2d) -> Self {
-        let [outputs, inputs, _, _] = conv.weight.val().dims();
+        let [outputs, inputs, rows, columns] = conv.weight.val().dims();
+        debug_assert_eq!([rows, columns], [3, 3], "a 3x3 convolution");
         let values = |tensor: Tensor<1>| tensor.into_data().try_to_vec::<f32>().unwrap_or_default();
         Self {
             inputs,
