@@ -174,10 +174,14 @@ fn lighting_blackout() {
 fn lighting_flicker() {
     const SEEDS: [u64; 3] = [1, 2, 3];
     let flicker = "kind = \"lighting\"\nmode = \"flicker\"\nfrequency_hz = 5.0\nintensity = 0.9\n";
+    let own_seed = common::scenario_with_cameras("circle").seed;
     let effects: Vec<(WindowEffect, WindowEffect)> = SEEDS
         .iter()
         .map(|&seed| {
-            let clean = window_effect(&fly("circle", "", Some(seed)));
+            let clean = match seed == own_seed {
+                true => window_effect(clean("circle")),
+                false => window_effect(&fly("circle", "", Some(seed))),
+            };
             let faulted = window_effect(&fly("circle", flicker, Some(seed)));
             let kind = format!("lighting flicker, seed {seed}");
             println!("{kind}: clean {clean:.4?}, faulted {faulted:.4?}");
