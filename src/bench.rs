@@ -7,6 +7,7 @@ use anyhow::{Context, Result};
 
 use burn::tensor::Device;
 use muse_estimator::data::GrayImage;
+use muse_estimator::muse::compute::ComputeDevice;
 use muse_estimator::muse::encoders::FeatureEncoders;
 use muse_estimator::muse::encoders::inertial::{INERTIAL_WINDOW_SAMPLES, ImuWindow};
 use muse_estimator::muse::encoders::keypoint::Thumbnail;
@@ -194,10 +195,14 @@ fn synthetic_windows(count: usize) -> (Vec<Window>, MuseConfig) {
 /// Times MUSE training steps (forward, backward, both AdamW updates) at the
 /// paper's sizes: `batch` windows of T = 100 frames, 300 tokens, on every
 /// core rayon sees; prints the median step.
-pub fn bench_train_step(batch: usize, steps: usize) -> Result<()> {
+pub fn bench_train_step(batch: usize, steps: usize, device: ComputeDevice) -> Result<()> {
     let (windows, config) = synthetic_windows(batch);
     let refs: Vec<&Window> = windows.iter().take(batch).collect();
-    let mut trainer = Trainer::new(config, TrainOptions::default(), &Device::flex().autodiff());
+    let mut trainer = Trainer::new(
+        config,
+        TrainOptions::default(),
+        &device.device()?.autodiff(),
+    );
     trainer
         .step(&refs)
         .map_err(|(term, value)| anyhow::anyhow!("{term} is {value} in the warm-up step"))?;
@@ -210,7 +215,7 @@ pub fn bench_train_step(batch: usize, steps: usize) -> Result<()> {
         wall_s.push(started.elapsed().as_secs_f64());
     }
     println!(
-        "muse train step (batch {batch}, {} tokens, width 128, 4 blocks, {} rayon threads, median of {}): {:.3} s",
+        "muse train step on {device} (batch {batch}, {} tokens, width 128, 4 blocks, {} rayon threads, median of {}): {:.3} s",
         3 * WINDOW_FRAMES,
         rayon::current_num_threads(),
         wall_s.len(),
@@ -221,9 +226,9 @@ pub fn bench_train_step(batch: usize, steps: usize) -> Result<()> {
 
 /// Times MUSE inference on one core: one window at batch 1, and the
 /// streaming update per frame (interleaved layout); prints medians.
-pub fn bench_inference(repeats: usize) -> Result<()> {
+pub fn bench_inference(repeats: usize, window_device: ComputeDevice) -> Result<()> {
     let (windows, config) = synthetic_windows(1);
-    let device = Device::flex();
+    let device = window_device.device()?;
     let model = config.init(&device);
     let one_thread = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
@@ -243,7 +248,7 @@ pub fn bench_inference(repeats: usize) -> Result<()> {
         })
     });
     println!(
-        "muse inference, one window of {} frames at batch 1, one thread, median of {}: {:.2} ms",
+        "muse inference on {window_device}, one window of {} frames at batch 1, one thread, median of {}: {:.2} ms",
         WINDOW_FRAMES,
         repeats.max(1),
         1e3 * window_s
@@ -251,7 +256,7 @@ pub fn bench_inference(repeats: usize) -> Result<()> {
     let flight = mis_scaled_flight("bench", WINDOW_FRAMES, 0.05, 0.002, 2);
     let mut interleaved = config;
     interleaved.spec.layout = TokenLayout::Interleaved;
-    let model = interleaved.init(&device);
+    let model = interleaved.init(&Device::flex());
     let mut stream = MuseStream::new(&model, &interleaved)?;
     let mut update_s = Vec::new();
     for _ in 0..repeats.max(1).div_ceil(10) {

@@ -17,6 +17,7 @@ use muse_estimator::formats::covariance::{
 use muse_estimator::formats::trajectory_file::read_trajectory;
 use muse_estimator::formats::tum::write_tum;
 use muse_estimator::metrics::uncertainty::{CHUNK_STRIDE, ENCE_BINS};
+use muse_estimator::muse::compute::ComputeDevice;
 use muse_estimator::muse::dataset::{
     FlightEntry, MANIFEST_FILE, read_dataset, read_manifest, write_dataset,
 };
@@ -228,6 +229,10 @@ pub struct TrainArgs {
     /// Continue the training found in --out (same data).
     #[arg(long)]
     resume: bool,
+    /// Where the network trains: cpu, or wgpu (a GPU; needs a build with
+    /// `--features wgpu`).
+    #[arg(long, default_value = "cpu", value_name = "cpu|wgpu")]
+    device: ComputeDevice,
 }
 
 pub fn run_train_command(args: &TrainArgs) -> Result<()> {
@@ -278,6 +283,7 @@ pub fn run_train_command(args: &TrainArgs) -> Result<()> {
         seed: args.seed,
         learning_rate_mean: args.lr_mean,
         learning_rate_rest: args.lr_rest,
+        device: args.device,
         ..TrainOptions::default()
     };
     let bar = ProgressBar::new(0).with_style(
@@ -407,6 +413,10 @@ pub struct EvalArgs {
     /// VIO settings TOML, as `muse vio --params` (run folders only).
     #[arg(long, value_name = "FILE.toml")]
     params: Option<PathBuf>,
+    /// Where the network runs: cpu, or wgpu (a GPU; needs a build with
+    /// `--features wgpu`).
+    #[arg(long, default_value = "cpu", value_name = "cpu|wgpu")]
+    device: ComputeDevice,
 }
 
 /// The flights `muse eval` runs on, and the identity of the encoders
@@ -450,7 +460,7 @@ fn eval_flights(args: &EvalArgs) -> Result<(Vec<FlightRecord>, String)> {
 }
 
 pub fn run_eval_command(args: &EvalArgs) -> Result<()> {
-    let estimator = MuseEstimator::load(&args.model)
+    let estimator = MuseEstimator::load_on(&args.model, args.device)
         .with_context(|| format!("loading the model {}", args.model.display()))?;
     let empirical_path = ModelDir::new(&args.model).empirical();
     let empirical: Option<EmpiricalCovariances> = if empirical_path.exists() {

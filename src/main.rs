@@ -14,6 +14,7 @@ use clap::{Args, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use muse_estimator::formats::image::write_gray_png;
+use muse_estimator::muse::compute::ComputeDevice;
 use muse_scenarios::generate::generate;
 use muse_scenarios::render::{render_frame, side_by_side};
 use muse_scenarios::scenario::{BUILTIN, DEFAULT_SCENARIO, Scenario, builtin};
@@ -191,6 +192,9 @@ enum BenchTarget {
         /// Timed steps (after one warm-up); the median is reported.
         #[arg(long, default_value_t = 5)]
         steps: usize,
+        /// Where the steps run: cpu, or wgpu (a build with `--features wgpu`).
+        #[arg(long, default_value = "cpu", value_name = "cpu|wgpu")]
+        device: ComputeDevice,
     },
     /// The selective-scan kernel alone, forward and backward, at one
     /// training step's size per Mamba block.
@@ -208,6 +212,10 @@ enum BenchTarget {
         /// Runs; the median is reported.
         #[arg(long, default_value_t = 50)]
         repeats: usize,
+        /// Where the window runs: cpu, or wgpu (a build with `--features
+        /// wgpu`); the streaming update and the encoders run on the CPU.
+        #[arg(long, default_value = "cpu", value_name = "cpu|wgpu")]
+        device: ComputeDevice,
     },
 }
 
@@ -310,9 +318,13 @@ fn main() -> ExitCode {
             BenchTarget::Vio { scenario, repeats } => {
                 scenario.load().and_then(|s| bench::bench_vio(&s, *repeats))
             }
-            BenchTarget::Train { batch, steps } => bench::bench_train_step(*batch, *steps),
+            BenchTarget::Train {
+                batch,
+                steps,
+                device,
+            } => bench::bench_train_step(*batch, *steps, *device),
             BenchTarget::Scan { batch, repeats } => bench::bench_scan(*batch, *repeats),
-            BenchTarget::Inference { repeats } => bench::bench_inference(*repeats),
+            BenchTarget::Inference { repeats, device } => bench::bench_inference(*repeats, *device),
         },
     };
     match result {

@@ -20,7 +20,10 @@
 //! start); the corrected pose is `T' = exp(mu) * T_hat` in that frame,
 //! `T_hat_s exp(mu) T_hat_s^-1 T_hat` in the VIO's world.
 
+pub mod compute;
 pub mod conv;
+#[cfg(feature = "wgpu")]
+mod cube_op;
 pub mod dataset;
 pub mod encoders;
 pub mod evaluation;

@@ -6,6 +6,7 @@ use std::path::Path;
 use burn::tensor::Device;
 use nalgebra::Matrix6;
 
+use super::compute::ComputeDevice;
 use super::flight::FlightRecord;
 use super::inputs::batch;
 use super::ldl::LDL_DIM;
@@ -24,10 +25,15 @@ pub struct MuseEstimator {
 
 impl MuseEstimator {
     /// Loads the best weights of a model directory (`config.json` and
-    /// `model.safetensors`).
+    /// `model.safetensors`) onto the CPU.
     pub fn load(dir: &Path) -> Result<Self, TrainError> {
+        Self::load_on(dir, ComputeDevice::Cpu)
+    }
+
+    /// Loads the best weights of a model directory onto `device`.
+    pub fn load_on(dir: &Path, device: ComputeDevice) -> Result<Self, TrainError> {
         let dir = ModelDir::new(dir);
-        let device = Device::flex();
+        let device = device.device()?;
         let (model, config) = load_model(&dir, &dir.best_weights(), &device)?;
         Ok(Self {
             model,

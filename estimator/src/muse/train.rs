@@ -31,6 +31,7 @@ use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use super::compute::{ComputeDevice, ComputeError};
 use super::evaluation::{
     EmpiricalCovariances, FittedRecalibration, RecalibrationFit, evaluation_chunks,
     fit_recalibration,
@@ -75,6 +76,9 @@ pub enum TrainError {
         /// The model directory.
         dir: PathBuf,
     },
+    /// The compute device asked for cannot be had.
+    #[error(transparent)]
+    Device(#[from] ComputeError),
     /// A file of the model directory could not be read or written.
     #[error("{path}: {message}")]
     File {
@@ -113,6 +117,10 @@ pub struct TrainOptions {
     pub validation_every: usize,
     /// Seeds the weights and the batch order.
     pub seed: u64,
+    /// Where the steps run. Not stored with the training: a resumed
+    /// training runs where it is told to.
+    #[serde(skip)]
+    pub device: ComputeDevice,
 }
 
 impl Default for TrainOptions {
@@ -136,6 +144,7 @@ impl Default for TrainOptions {
             gradient_clip_norm: 1.0,
             validation_every: 5,
             seed: 0,
+            device: ComputeDevice::Cpu,
         }
     }
 }
@@ -563,8 +572,8 @@ pub fn train(
             frames: WINDOW_FRAMES,
         });
     }
+    let device = options.device.device()?.autodiff();
     fs::create_dir_all(dir.path()).map_err(|e| file_error(dir.path(), e))?;
-    let device = Device::flex().autodiff();
     let (mut trainer, mut state) = if let Some(mut state) = stored {
         state.options.epochs = options.epochs;
         let (model, mut config) = load_model(dir, &dir.last_weights(), &device)?;
@@ -757,6 +766,52 @@ mod tests {
         // -2.9 with the shrunk P; the attitude part is white noise, so only
         // the translation (about half) can be learnt.
         assert!(after[0] < -1.0, "L_geo {}", after[0]);
+    }
+
+    /// Training on burn's wgpu backend (llvmpipe on a machine without a
+    /// GPU) follows training on the CPU from the same weights: the same
+    /// losses before and after a few steps, so the GPU kernels' forward
+    /// and backward and the rest of the step agree with the CPU's.
+    #[cfg(feature = "wgpu")]
+    #[test]
+    fn training_on_wgpu_follows_training_on_the_cpu() {
+        let flight = mis_scaled_flight("tiny", 130, 0.05, 0.002, 1);
+        let windows = windows_of(&[&flight], WINDOW_FRAMES, 10, INPUTS);
+        let options = TrainOptions {
+            learning_rate_mean: 3e-3,
+            learning_rate_rest: 3e-3,
+            ..TrainOptions::default()
+        };
+        let config = small_config(&windows);
+        let mut cpu = Trainer::new(config.clone(), options.clone(), &Device::flex().autodiff());
+        let gpu_device = ComputeDevice::Wgpu
+            .device()
+            .unwrap_or_else(|error| panic!("{error}"))
+            .autodiff();
+        let mut gpu = Trainer::with_model(
+            cpu.model.clone().fork(&gpu_device),
+            config,
+            options,
+            &gpu_device,
+        );
+        let refs: Vec<&Window> = windows.iter().collect();
+        for steps in [0, 5] {
+            for _ in 0..steps {
+                cpu.step(&refs).expect("finite losses on the CPU");
+                gpu.step(&refs).expect("finite losses on wgpu");
+            }
+            let (on_cpu, on_gpu) = (cpu.evaluate(&windows), gpu.evaluate(&windows));
+            println!("after {steps} steps: cpu {on_cpu:?}, wgpu {on_gpu:?}");
+            for (term, (c, g)) in ["geo", "smoothness", "nll", "total"]
+                .iter()
+                .zip(on_cpu.iter().zip(&on_gpu))
+            {
+                assert!(
+                    (c - g).abs() <= 1e-3 * c.abs().max(1.0),
+                    "{term} after {steps} steps: cpu {c}, wgpu {g}"
+                );
+            }
+        }
     }
 
     #[test]

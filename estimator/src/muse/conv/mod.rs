@@ -1,8 +1,11 @@
 //! The causal depthwise convolution and SiLU of a Mamba block as one burn
 //! operation: the CPU kernel of [`kernel`] for the forward and its analytic
 //! backward, hooked into burn's autodiff through a backend extension, as
-//! [`super::scan`] is.
+//! [`super::scan`] is (with the `wgpu` feature also on burn's GPU backend,
+//! through the cubecl kernels of `cube`).
 
+#[cfg(feature = "wgpu")]
+mod cube;
 pub mod kernel;
 
 #[cfg(test)]
@@ -36,7 +39,7 @@ pub struct ConvTensors<B: Backend> {
 }
 
 /// A backend that can run the causal convolution with its SiLU.
-#[backend_extension(Flex, Autodiff)]
+#[backend_extension(Flex, Autodiff, Cube: cfg(feature = "wgpu"))]
 pub trait CausalConvBackend: Backend {
     /// `y = SiLU(causal_conv(x))`, `[batch, length, channels]`.
     fn causal_conv_silu(#[extension_type] inputs: ConvTensors<Self>) -> FloatTensor<Self>;

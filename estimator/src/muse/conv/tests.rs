@@ -156,46 +156,85 @@ fn values<const D: usize>(tensor: Tensor<D>) -> Vec<f32> {
     tensor.into_data().try_to_vec::<f32>().expect("f32 tensor")
 }
 
-#[test]
-fn op_gradients_match_autodiff_of_the_tensor_op_convolution() {
-    let conv = RandomConv::new(SHAPE, 4);
+/// The output and the gradients of `x`, the taps and the bias of `sum(y *
+/// loss_weights)` on the autodiff `device`, through the fused op or the
+/// tensor-op convolution.
+fn outputs_and_gradients(
+    conv: &RandomConv,
+    loss_weights: &[f32],
+    device: &Device,
+    fused: bool,
+) -> [Vec<f32>; 4] {
     let ConvShape {
         batch,
         length,
         channels,
         taps,
-    } = SHAPE;
-    let device = Device::flex().autodiff();
+    } = conv.shape;
     let [x, weight, bias] = &conv.values;
-    let weights = RandomConv::new(SHAPE, 5).values[0].clone();
-    let loss_weights =
-        Tensor::<3>::from_data(TensorData::new(weights, [batch, length, channels]), &device);
-    let mut gradients = Vec::new();
-    for fused in [true, false] {
-        let x_t = leaf(x, [batch, length, channels], &device);
-        let w_t = leaf(weight, [taps, channels], &device);
-        let b_t = leaf(bias, [channels], &device);
-        let y = match fused {
-            true => super::causal_conv_silu(x_t.clone(), w_t.clone(), b_t.clone()),
-            false => tensor_op_conv_silu(x_t.clone(), w_t.clone(), b_t.clone()),
-        };
-        let grads = (y.clone() * loss_weights.clone()).sum().backward();
-        gradients.push([
-            values(y),
-            values(x_t.grad(&grads).expect("grad x")),
-            values(w_t.grad(&grads).expect("grad w")),
-            values(b_t.grad(&grads).expect("grad bias")),
-        ]);
-    }
+    let x_t = leaf(x, [batch, length, channels], device);
+    let w_t = leaf(weight, [taps, channels], device);
+    let b_t = leaf(bias, [channels], device);
+    let y = match fused {
+        true => super::causal_conv_silu(x_t.clone(), w_t.clone(), b_t.clone()),
+        false => tensor_op_conv_silu(x_t.clone(), w_t.clone(), b_t.clone()),
+    };
+    let loss_weights = Tensor::<3>::from_data(
+        TensorData::new(loss_weights.to_vec(), [batch, length, channels]),
+        device,
+    );
+    let grads = (y.clone() * loss_weights).sum().backward();
+    [
+        values(y),
+        values(x_t.grad(&grads).expect("grad x")),
+        values(w_t.grad(&grads).expect("grad w")),
+        values(b_t.grad(&grads).expect("grad bias")),
+    ]
+}
+
+/// Asserts that `found` is within `tolerance` of `expected` relative to
+/// `max(|expected|, 1e-2)`, for the output and each gradient.
+fn assert_close(found: &[Vec<f32>; 4], expected: &[Vec<f32>; 4], tolerance: f32) {
     let names = ["y", "x", "weight", "bias"];
-    for (name, (fused, tensor_op)) in names.iter().zip(gradients[0].iter().zip(&gradients[1])) {
-        let worst = fused
+    for (name, (found, expected)) in names.iter().zip(found.iter().zip(expected)) {
+        let worst = found
             .iter()
-            .zip(tensor_op)
-            .map(|(f, t)| (f - t).abs() / t.abs().max(1e-2))
+            .zip(expected)
+            .map(|(f, e)| (f - e).abs() / e.abs().max(1e-2))
             .fold(0.0, f32::max);
-        assert!(worst < 1e-4, "{name}: worst relative difference {worst:e}");
+        assert!(
+            worst < tolerance,
+            "{name}: worst relative difference {worst:e}"
+        );
     }
+}
+
+#[test]
+fn op_gradients_match_autodiff_of_the_tensor_op_convolution() {
+    let conv = RandomConv::new(SHAPE, 4);
+    let loss_weights = RandomConv::new(SHAPE, 5).values[0].clone();
+    let device = Device::flex().autodiff();
+    assert_close(
+        &outputs_and_gradients(&conv, &loss_weights, &device, true),
+        &outputs_and_gradients(&conv, &loss_weights, &device, false),
+        1e-4,
+    );
+}
+
+#[cfg(feature = "wgpu")]
+#[test]
+fn gpu_op_matches_the_cpu_op_forward_and_backward() {
+    let conv = RandomConv::new(SHAPE, 6);
+    let loss_weights = RandomConv::new(SHAPE, 7).values[0].clone();
+    let gpu = crate::muse::compute::ComputeDevice::Wgpu
+        .device()
+        .unwrap_or_else(|error| panic!("{error}"))
+        .autodiff();
+    assert_close(
+        &outputs_and_gradients(&conv, &loss_weights, &gpu, true),
+        &outputs_and_gradients(&conv, &loss_weights, &Device::flex().autodiff(), true),
+        1e-4,
+    );
 }
 
 #[test]

@@ -1,13 +1,16 @@
 //! The selective scan as a burn operation: the hand-written CPU kernel of
 //! [`kernel`] for the forward and its analytic backward, hooked into burn's
-//! autodiff through a backend extension (Flex on the CPU; a GPU backend
-//! would need its own kernel behind a feature).
+//! autodiff through a backend extension: Flex on the CPU, and with the
+//! `wgpu` feature burn's GPU backend, through the cubecl kernels of
+//! `cube`.
 //!
 //! A scan written with tensor ops slices one time step at a time, and each
 //! slice's backward writes a zero tensor the size of the whole sequence;
 //! that is what made a plain tensor-op Mamba 5-8 s a training step on two
 //! cores. One fused op avoids it.
 
+#[cfg(feature = "wgpu")]
+mod cube;
 pub mod kernel;
 
 #[cfg(test)]
@@ -50,7 +53,7 @@ pub struct ScanTensors<B: Backend> {
 }
 
 /// A backend that can run the selective scan.
-#[backend_extension(Flex, Autodiff)]
+#[backend_extension(Flex, Autodiff, Cube: cfg(feature = "wgpu"))]
 pub trait SelectiveScanBackend: Backend {
     /// `y = scan(u, delta, A, B, C, D) * SiLU(z)`, `[batch, length, channels]`.
     fn selective_scan(#[extension_type] inputs: ScanTensors<Self>) -> FloatTensor<Self>;

@@ -349,3 +349,83 @@ fn every_simd_level_gives_the_same_bits() {
         }
     }
 }
+
+/// 17 sequences of a Mamba block's size (300 tokens, 256 channels, 16
+/// states: 4.9 MB of states each): the GPU backward runs them in two
+/// chunks (13 and 4) to keep its buffers under wgpu's limit.
+#[cfg(feature = "wgpu")]
+#[test]
+fn gpu_op_matches_the_cpu_kernel_forward_and_backward() {
+    let shape = ScanShape {
+        batch: 17,
+        length: 300,
+        channels: 256,
+        state: 16,
+    };
+    let scan = RandomScan::new(shape, 8);
+    let loss_weights = RandomScan::new(shape, 9).values[0].clone();
+    let ScanShape {
+        batch,
+        length,
+        channels,
+        state,
+    } = shape;
+    let device = crate::muse::compute::ComputeDevice::Wgpu
+        .device()
+        .unwrap_or_else(|error| panic!("{error}"))
+        .autodiff();
+    let sequence = [batch, length, channels];
+    let matrix = [batch, length, state];
+    let [u, delta, a, b, c, d, z] = &scan.values;
+    let leaves = (
+        tensor(u, sequence, &device).require_grad(),
+        tensor(delta, sequence, &device).require_grad(),
+        tensor(a, [channels, state], &device).require_grad(),
+        tensor(b, matrix, &device).require_grad(),
+        tensor(c, matrix, &device).require_grad(),
+        tensor(d, [channels], &device).require_grad(),
+        tensor(z, sequence, &device).require_grad(),
+    );
+    let y = super::selective_scan(
+        leaves.0.clone(),
+        leaves.1.clone(),
+        leaves.2.clone(),
+        leaves.3.clone(),
+        leaves.4.clone(),
+        leaves.5.clone(),
+        leaves.6.clone(),
+    );
+    let grads = (y.clone() * tensor(&loss_weights, sequence, &device))
+        .sum()
+        .backward();
+    let worst = values(y)
+        .iter()
+        .zip(&selective_scan_reference(&scan.inputs()))
+        .map(|(k, r)| (f64::from(*k) - r).abs())
+        .fold(0.0, f64::max);
+    assert!(worst < 1e-5, "worst |gpu y - reference| = {worst:e}");
+    let cpu = selective_scan_backward(&scan.inputs(), &loss_weights);
+    let pairs = [
+        ("u", cpu.u, values(leaves.0.grad(&grads).expect("grad u"))),
+        (
+            "delta",
+            cpu.delta,
+            values(leaves.1.grad(&grads).expect("grad delta")),
+        ),
+        ("A", cpu.a, values(leaves.2.grad(&grads).expect("grad A"))),
+        ("B", cpu.b, values(leaves.3.grad(&grads).expect("grad B"))),
+        ("C", cpu.c, values(leaves.4.grad(&grads).expect("grad C"))),
+        ("D", cpu.d, values(leaves.5.grad(&grads).expect("grad D"))),
+        ("z", cpu.z, values(leaves.6.grad(&grads).expect("grad z"))),
+    ];
+    // Relative to each gradient's largest magnitude (up to 79 here): the
+    // sums over 256 channels or 5100 steps run in another order on the GPU.
+    for (name, from_cpu, from_gpu) in pairs {
+        let scale = from_cpu.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        let worst = worst_relative(&from_gpu, &from_cpu, scale);
+        assert!(
+            worst < 1e-5,
+            "d loss / d {name}: worst difference {worst:e} of the largest, {scale}"
+        );
+    }
+}
