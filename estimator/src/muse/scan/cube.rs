@@ -47,23 +47,52 @@ fn scan_forward(
     }
     let sequence = lane / channels;
     let channel = lane % channels;
-    let mut h = Array::<f32>::new(state);
-    #[unroll]
-    for n in 0..state {
-        h[n] = 0.0;
-    }
+    let mut h = zeroed(state);
     for t in 0..length {
         let at = (sequence * length + t) * channels + channel;
         let bt = (sequence * length + t) * state;
-        let step = softplus(delta[at]);
-        let input = u[at];
-        let mut s = d[channel] * input;
+        advance(&mut h, u, delta, a, b, at, bt, channel, state);
+        let mut s = d[channel] * u[at];
         #[unroll]
         for n in 0..state {
-            h[n] = (step * a[channel * state + n]).exp() * h[n] + step * b[bt + n] * input;
             s += c[bt + n] * h[n];
         }
         y[at] = s * silu(z[at]);
+    }
+}
+
+/// `state` registers set to zero.
+#[cube]
+fn zeroed(#[comptime] state: usize) -> Array<f32> {
+    let mut registers = Array::<f32>::new(state);
+    #[unroll]
+    for n in 0..state {
+        registers[n] = 0.0;
+    }
+    registers
+}
+
+/// One step of the recurrence, `h = exp(dt A) h + dt B u`, for the
+/// element `at` of `u` and `delta` (channel `channel`) and the row `bt` of
+/// `B`.
+#[cube]
+#[allow(clippy::too_many_arguments)]
+fn advance(
+    h: &mut Array<f32>,
+    u: &[f32],
+    delta: &[f32],
+    a: &[f32],
+    b: &[f32],
+    at: usize,
+    bt: usize,
+    channel: usize,
+    #[comptime] state: usize,
+) {
+    let step = softplus(delta[at]);
+    let input = u[at];
+    #[unroll]
+    for n in 0..state {
+        h[n] = (step * a[channel * state + n]).exp() * h[n] + step * b[bt + n] * input;
     }
 }
 
@@ -108,30 +137,19 @@ fn scan_backward(
     let sequence = first + in_chunk;
     let channel = local % channels;
     let lane = sequence * channels + channel;
-    let mut h = Array::<f32>::new(state);
-    #[unroll]
-    for n in 0..state {
-        h[n] = 0.0;
-    }
+    let mut h = zeroed(state);
     for t in 0..length {
         let at = (sequence * length + t) * channels + channel;
         let bt = (sequence * length + t) * state;
-        let step = softplus(delta[at]);
-        let input = u[at];
+        advance(&mut h, u, delta, a, b, at, bt, channel, state);
         #[unroll]
         for n in 0..state {
-            h[n] = (step * a[channel * state + n]).exp() * h[n] + step * b[bt + n] * input;
             states[(local * length + t) * state + n] = h[n];
         }
     }
 
-    let mut grad_h = Array::<f32>::new(state);
-    let mut grad_a = Array::<f32>::new(state);
-    #[unroll]
-    for n in 0..state {
-        grad_h[n] = 0.0;
-        grad_a[n] = 0.0;
-    }
+    let mut grad_h = zeroed(state);
+    let mut grad_a = zeroed(state);
     let mut grad_d = 0.0f32;
     for back in 0..length {
         let t = length - 1 - back;

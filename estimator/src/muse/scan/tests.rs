@@ -2,13 +2,13 @@
 //! autodiff of the same recurrence written with tensor ops.
 
 use burn::tensor::activation::{silu, softplus};
-use burn::tensor::{Device, Tensor, TensorData, s};
+use burn::tensor::{Device, Gradients, Tensor, TensorData, s};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::kernel::{
-    ScanInputs, ScanShape, selective_scan, selective_scan_backward, selective_scan_backward_on,
-    selective_scan_on, selective_scan_reference,
+    ScanGradients, ScanInputs, ScanShape, selective_scan, selective_scan_backward,
+    selective_scan_backward_on, selective_scan_on, selective_scan_reference,
 };
 use crate::muse::simd::Simd;
 
@@ -218,6 +218,82 @@ fn worst_relative(kernel: &[f32], autodiff: &[f32], floor: f32) -> f32 {
         .fold(0.0, f32::max)
 }
 
+/// A scan's seven inputs as tensors autodiff tracks.
+struct Leaves {
+    u: Tensor<3>,
+    delta: Tensor<3>,
+    a: Tensor<2>,
+    b: Tensor<3>,
+    c: Tensor<3>,
+    d: Tensor<1>,
+    z: Tensor<3>,
+}
+
+impl Leaves {
+    fn new(scan: &RandomScan, device: &Device) -> Self {
+        let ScanShape {
+            batch,
+            length,
+            channels,
+            state,
+        } = scan.shape;
+        let [u, delta, a, b, c, d, z] = &scan.values;
+        let sequence = [batch, length, channels];
+        let matrix = [batch, length, state];
+        Self {
+            u: tensor(u, sequence, device).require_grad(),
+            delta: tensor(delta, sequence, device).require_grad(),
+            a: tensor(a, [channels, state], device).require_grad(),
+            b: tensor(b, matrix, device).require_grad(),
+            c: tensor(c, matrix, device).require_grad(),
+            d: tensor(d, [channels], device).require_grad(),
+            z: tensor(z, sequence, device).require_grad(),
+        }
+    }
+
+    /// `y` of `scan` on the leaves.
+    fn scan(&self, scan: ScanFn) -> Tensor<3> {
+        scan(
+            self.u.clone(),
+            self.delta.clone(),
+            self.a.clone(),
+            self.b.clone(),
+            self.c.clone(),
+            self.d.clone(),
+            self.z.clone(),
+        )
+    }
+
+    /// Each input's name and `d loss / d input`, paired with `expected`'s,
+    /// in the order u, delta, A, B, C, D, z.
+    fn paired_with(
+        &self,
+        grads: &Gradients,
+        expected: ScanGradients,
+    ) -> [(&'static str, Vec<f32>, Vec<f32>); 7] {
+        let grad = |name: &'static str, found: Option<Vec<f32>>, expected: Vec<f32>| {
+            (
+                name,
+                expected,
+                found.unwrap_or_else(|| panic!("no gradient of {name}")),
+            )
+        };
+        [
+            grad("u", self.u.grad(grads).map(values), expected.u),
+            grad("delta", self.delta.grad(grads).map(values), expected.delta),
+            grad("A", self.a.grad(grads).map(values), expected.a),
+            grad("B", self.b.grad(grads).map(values), expected.b),
+            grad("C", self.c.grad(grads).map(values), expected.c),
+            grad("D", self.d.grad(grads).map(values), expected.d),
+            grad("z", self.z.grad(grads).map(values), expected.z),
+        ]
+    }
+}
+
+/// A scan on tensors: [`super::selective_scan`] or [`tensor_op_scan`].
+type ScanFn =
+    fn(Tensor<3>, Tensor<3>, Tensor<2>, Tensor<3>, Tensor<3>, Tensor<1>, Tensor<3>) -> Tensor<3>;
+
 #[test]
 fn kernel_gradients_match_autodiff_of_the_tensor_op_scan() {
     let shape = ScanShape {
@@ -227,53 +303,21 @@ fn kernel_gradients_match_autodiff_of_the_tensor_op_scan() {
         state: 4,
     };
     let scan = RandomScan::new(shape, 3);
-    let ScanShape {
-        batch,
-        length,
-        channels,
-        state,
-    } = shape;
     let mut rng = ChaCha8Rng::seed_from_u64(4);
     let weights: Vec<f32> = (0..shape.sequence_len())
         .map(|_| rng.random_range(-1.0..1.0))
         .collect();
-
     let device = Device::flex().autodiff();
-    let [u, delta, a, b, c, d, z] = &scan.values;
-    let u_t = tensor(u, [batch, length, channels], &device).require_grad();
-    let z_t = tensor(z, [batch, length, channels], &device).require_grad();
-    let delta_t = tensor(delta, [batch, length, channels], &device).require_grad();
-    let a_t = tensor(a, [channels, state], &device).require_grad();
-    let b_t = tensor(b, [batch, length, state], &device).require_grad();
-    let c_t = tensor(c, [batch, length, state], &device).require_grad();
-    let d_t = tensor(d, [channels], &device).require_grad();
-    let y = tensor_op_scan(
-        u_t.clone(),
-        delta_t.clone(),
-        a_t.clone(),
-        b_t.clone(),
-        c_t.clone(),
-        d_t.clone(),
-        z_t.clone(),
+    let leaves = Leaves::new(&scan, &device);
+    let y = leaves.scan(tensor_op_scan);
+    let loss_weights = tensor(
+        &weights,
+        [shape.batch, shape.length, shape.channels],
+        &device,
     );
-    let loss = (y * tensor(&weights, [batch, length, channels], &device)).sum();
-    let grads = loss.backward();
-
+    let grads = (y * loss_weights).sum().backward();
     let kernel = selective_scan_backward(&scan.inputs(), &weights);
-    let pairs = [
-        ("u", kernel.u, values(u_t.grad(&grads).expect("grad u"))),
-        (
-            "delta",
-            kernel.delta,
-            values(delta_t.grad(&grads).expect("grad delta")),
-        ),
-        ("A", kernel.a, values(a_t.grad(&grads).expect("grad A"))),
-        ("B", kernel.b, values(b_t.grad(&grads).expect("grad B"))),
-        ("C", kernel.c, values(c_t.grad(&grads).expect("grad C"))),
-        ("D", kernel.d, values(d_t.grad(&grads).expect("grad D"))),
-        ("z", kernel.z, values(z_t.grad(&grads).expect("grad z"))),
-    ];
-    for (name, from_kernel, from_autodiff) in pairs {
+    for (name, from_kernel, from_autodiff) in leaves.paired_with(&grads, kernel) {
         let worst = worst_relative(&from_kernel, &from_autodiff, 1e-2);
         assert!(
             worst < 1e-4,
@@ -364,37 +408,13 @@ fn gpu_op_matches_the_cpu_kernel_forward_and_backward() {
     };
     let scan = RandomScan::new(shape, 8);
     let loss_weights = RandomScan::new(shape, 9).values[0].clone();
-    let ScanShape {
-        batch,
-        length,
-        channels,
-        state,
-    } = shape;
     let device = crate::muse::compute::ComputeDevice::Wgpu
         .device()
         .unwrap_or_else(|error| panic!("{error}"))
         .autodiff();
-    let sequence = [batch, length, channels];
-    let matrix = [batch, length, state];
-    let [u, delta, a, b, c, d, z] = &scan.values;
-    let leaves = (
-        tensor(u, sequence, &device).require_grad(),
-        tensor(delta, sequence, &device).require_grad(),
-        tensor(a, [channels, state], &device).require_grad(),
-        tensor(b, matrix, &device).require_grad(),
-        tensor(c, matrix, &device).require_grad(),
-        tensor(d, [channels], &device).require_grad(),
-        tensor(z, sequence, &device).require_grad(),
-    );
-    let y = super::selective_scan(
-        leaves.0.clone(),
-        leaves.1.clone(),
-        leaves.2.clone(),
-        leaves.3.clone(),
-        leaves.4.clone(),
-        leaves.5.clone(),
-        leaves.6.clone(),
-    );
+    let leaves = Leaves::new(&scan, &device);
+    let y = leaves.scan(super::selective_scan);
+    let sequence = [shape.batch, shape.length, shape.channels];
     let grads = (y.clone() * tensor(&loss_weights, sequence, &device))
         .sum()
         .backward();
@@ -405,19 +425,7 @@ fn gpu_op_matches_the_cpu_kernel_forward_and_backward() {
         .fold(0.0, f64::max);
     assert!(worst < 1e-5, "worst |gpu y - reference| = {worst:e}");
     let cpu = selective_scan_backward(&scan.inputs(), &loss_weights);
-    let pairs = [
-        ("u", cpu.u, values(leaves.0.grad(&grads).expect("grad u"))),
-        (
-            "delta",
-            cpu.delta,
-            values(leaves.1.grad(&grads).expect("grad delta")),
-        ),
-        ("A", cpu.a, values(leaves.2.grad(&grads).expect("grad A"))),
-        ("B", cpu.b, values(leaves.3.grad(&grads).expect("grad B"))),
-        ("C", cpu.c, values(leaves.4.grad(&grads).expect("grad C"))),
-        ("D", cpu.d, values(leaves.5.grad(&grads).expect("grad D"))),
-        ("z", cpu.z, values(leaves.6.grad(&grads).expect("grad z"))),
-    ];
+    let pairs = leaves.paired_with(&grads, cpu);
     // Relative to each gradient's largest magnitude (up to 79 here): the
     // sums over 256 channels or 5100 steps run in another order on the GPU.
     for (name, from_cpu, from_gpu) in pairs {
