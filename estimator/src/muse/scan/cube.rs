@@ -260,7 +260,7 @@ impl SelectiveScanBackend for Cube {
         let grad_a_shares = empty_f32(&u, Shape::new([batch, channels, state]));
         let grad_d_shares = empty_f32(&u, Shape::new([batch, channels]));
         let sequence_bytes = length * channels * state * size_of::<f32>();
-        let chunk = (CHUNK_BYTES / sequence_bytes).clamp(1, batch);
+        let chunk = (CHUNK_BYTES / sequence_bytes).clamp(1, batch.max(1));
         let mut grad_b_chunks = Vec::new();
         let mut grad_c_chunks = Vec::new();
         for first in (0..batch).step_by(chunk) {
