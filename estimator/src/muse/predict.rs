@@ -3,6 +3,7 @@
 
 use std::path::Path;
 
+use burn::module::Module;
 use burn::tensor::Device;
 use nalgebra::Matrix6;
 
@@ -16,10 +17,11 @@ use super::window::{WINDOW_FRAMES, Window, cut_window};
 use crate::lie::{SE3, se3};
 use crate::metrics::uncertainty::Gaussian6;
 
-/// A trained model ready to predict, on the CPU.
+/// A trained model ready to predict, on the device its weights are on.
 pub struct MuseEstimator {
     model: Muse,
     config: MuseConfig,
+    /// Where the model's weights are, so its inputs go there too.
     device: Device,
 }
 
@@ -33,21 +35,21 @@ impl MuseEstimator {
     /// Loads the best weights of a model directory onto `device`.
     pub fn load_on(dir: &Path, device: ComputeDevice) -> Result<Self, TrainError> {
         let dir = ModelDir::new(dir);
-        let device = device.device()?;
-        let (model, config) = load_model(&dir, &dir.best_weights(), &device)?;
-        Ok(Self {
-            model,
-            config,
-            device,
-        })
+        let (model, config) = load_model(&dir, &dir.best_weights(), &device.device()?)?;
+        Ok(Self::new(model, config))
     }
 
-    /// Wraps a model already in memory.
+    /// Wraps a model already in memory, on whichever device it is.
     pub fn new(model: Muse, config: MuseConfig) -> Self {
+        let device = model
+            .devices()
+            .into_iter()
+            .next()
+            .unwrap_or_else(Device::flex);
         Self {
             model,
             config,
-            device: Device::flex(),
+            device,
         }
     }
 

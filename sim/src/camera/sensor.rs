@@ -180,7 +180,7 @@ fn form_pixels_body(
         }
     } else {
         for (p, &e) in pixels.iter_mut().zip(&electrons) {
-            *p = (255.0 * (e / full_well).powf(inverse_gamma) + 0.5) as i32 as u8;
+            *p = truncate_to_level(255.0 * (e / full_well).powf(inverse_gamma) + 0.5);
         }
     }
 }

@@ -9,7 +9,7 @@ use burn_cubecl::tensor::CubeTensor;
 use cubecl::prelude::*;
 
 use super::{CausalConvBackend, ConvTensors};
-use crate::muse::cube_op::{contiguous_f32, elementwise_launch, empty_f32, sigmoid};
+use crate::muse::cube_op::{contiguous_f32, elementwise_launch, empty_f32, sigmoid, silu};
 
 /// `p[t,c] = bias[c] + sum_k w[k,c] x[t - (K - 1) + k, c]` at `index`
 /// (`[batch, length, channels]` flattened).
@@ -53,7 +53,7 @@ fn conv_forward(
         terminate!();
     }
     let p = pre_activation(x, weight, bias, index, length, channels, taps);
-    y[index] = p * sigmoid(p);
+    y[index] = silu(p);
 }
 
 /// `d loss / d p = grad_y SiLU'(p)` an element.
