@@ -86,36 +86,65 @@ impl Dense {
         y
     }
 
-    /// [`Self::apply`] of each of `N` inputs, reading each weight row once
-    /// for all of them; rows are taken four at a time, so that each output
-    /// is loaded and stored once per four inputs.
+    /// [`Self::apply`] of each of `N` inputs, reading each weight once for
+    /// all of them: the outputs go in column blocks whose `N` running sums
+    /// stay in registers down all the rows ([`Self::accumulate_block`]),
+    /// so that nothing but the weights and the inputs is loaded in the
+    /// inner loop. Blocks of 64 columns (four AVX-512 registers an input,
+    /// three inputs' 12 of the 32), then 16 and 8 for what is left (one
+    /// register), then single columns. Each output sums its bias and then
+    /// the rows in order, one fused multiply-add each.
     #[inline(always)]
     fn apply_each<const N: usize>(&self, xs: [&[f32]; N]) -> [Vec<f32>; N] {
-        let output = self.output;
         let mut ys: [Vec<f32>; N] = std::array::from_fn(|_| self.bias.clone());
-        let quads = self.weight.chunks_exact(4 * output);
-        let tail_start = self.weight.len() / output / 4 * 4;
-        for (q, quad) in quads.enumerate() {
-            let (r0, rest) = quad.split_at(output);
-            let (r1, rest) = rest.split_at(output);
-            let (r2, r3) = rest.split_at(output);
-            for (y, x) in ys.iter_mut().zip(&xs) {
-                let [x0, x1, x2, x3] = [x[4 * q], x[4 * q + 1], x[4 * q + 2], x[4 * q + 3]];
-                for ((((y, a), b), c), d) in y.iter_mut().zip(r0).zip(r1).zip(r2).zip(r3) {
-                    *y = x3.mul_add(*d, x2.mul_add(*c, x1.mul_add(*b, x0.mul_add(*a, *y))));
-                }
-            }
-        }
-        let tail = self.weight[tail_start * output..].chunks_exact(output);
-        for (i, row) in (tail_start..).zip(tail) {
-            for (y, x) in ys.iter_mut().zip(&xs) {
-                let xi = x[i];
-                for (y, w) in y.iter_mut().zip(row) {
-                    *y = xi.mul_add(*w, *y);
-                }
-            }
-        }
+        let done = self.accumulate_blocks::<N, 64>(&xs, 0, &mut ys);
+        let done = self.accumulate_blocks::<N, 16>(&xs, done, &mut ys);
+        let done = self.accumulate_blocks::<N, 8>(&xs, done, &mut ys);
+        self.accumulate_blocks::<N, 1>(&xs, done, &mut ys);
         ys
+    }
+
+    /// [`Self::accumulate_block`] over as many blocks of `WIDTH` columns as
+    /// fit from column `from`; returns the first column left.
+    #[inline(always)]
+    fn accumulate_blocks<const N: usize, const WIDTH: usize>(
+        &self,
+        xs: &[&[f32]; N],
+        from: usize,
+        ys: &mut [Vec<f32>; N],
+    ) -> usize {
+        let end = from + (self.output - from) / WIDTH * WIDTH;
+        for start in (from..end).step_by(WIDTH) {
+            self.accumulate_block::<N, WIDTH>(xs, start, ys);
+        }
+        end
+    }
+
+    /// Adds `xs[n] W[:, start..start + WIDTH]` to `ys[n]` over the same
+    /// columns, for every input `n`.
+    #[inline(always)]
+    fn accumulate_block<const N: usize, const WIDTH: usize>(
+        &self,
+        xs: &[&[f32]; N],
+        start: usize,
+        ys: &mut [Vec<f32>; N],
+    ) {
+        let mut sums = [[0.0f32; WIDTH]; N];
+        for (sum, y) in sums.iter_mut().zip(ys.iter()) {
+            sum.copy_from_slice(&y[start..start + WIDTH]);
+        }
+        for (k, row) in self.weight.chunks_exact(self.output).enumerate() {
+            let weights = &row[start..start + WIDTH];
+            for (sum, x) in sums.iter_mut().zip(xs) {
+                let xk = x[k];
+                for (s, w) in sum.iter_mut().zip(weights) {
+                    *s = xk.mul_add(*w, *s);
+                }
+            }
+        }
+        for (sum, y) in sums.iter().zip(ys.iter_mut()) {
+            y[start..start + WIDTH].copy_from_slice(sum);
+        }
     }
 
     /// [`Self::apply`] of each of a frame's inputs (one to three tokens).
@@ -634,6 +663,42 @@ mod tests {
             .sum();
         let integral = h / 3.0 * (f(0) + inner + f(steps));
         (2.0 / std::f64::consts::PI.sqrt() * integral).copysign(x)
+    }
+
+    #[test]
+    fn dense_layers_sum_bias_then_rows_in_order_in_every_block_width() {
+        // 91 columns: a block of 64, one of 16, one of 8 and three single
+        // columns; 7 rows.
+        let (rows, output) = (7, 91);
+        let value = |k: usize| ((k * 37 % 101) as f32 - 50.0) / 17.0;
+        let dense = Dense {
+            weight: (0..rows * output).map(value).collect(),
+            bias: (0..output).map(|j| value(j + 5)).collect(),
+            output,
+        };
+        let xs: Vec<Vec<f32>> = (0..3)
+            .map(|n| (0..rows).map(|k| value(11 * n + k + 3)).collect())
+            .collect();
+        let expected: Vec<Vec<f32>> = xs
+            .iter()
+            .map(|x| {
+                (0..output)
+                    .map(|j| {
+                        (0..rows).fold(dense.bias[j], |y, k| {
+                            x[k].mul_add(dense.weight[k * output + j], y)
+                        })
+                    })
+                    .collect()
+            })
+            .collect();
+        for count in 1..=3 {
+            let inputs = slices(&xs[..count]);
+            assert_eq!(
+                dense.apply_all(&inputs),
+                expected[..count],
+                "{count} inputs"
+            );
+        }
     }
 
     #[test]
