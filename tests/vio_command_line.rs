@@ -148,3 +148,29 @@ fn evaluate_names_the_bad_line_of_a_trajectory() {
     let message = text(&output);
     assert!(message.contains("est.tum:2:7"), "{message}");
 }
+
+#[test]
+fn vio_names_a_setting_out_of_range_and_writes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let dataset = dir.path().join("hover");
+    generate("hover", "2", &dataset);
+    let params = dir.path().join("vio.toml");
+    std::fs::write(&params, "depth_gate_chi2 = -1.0\n").unwrap();
+    let estimate = dir.path().join("estimate.tum");
+    let output = muse(&[
+        "vio",
+        "--dataset",
+        dataset.to_str().unwrap(),
+        "--out",
+        estimate.to_str().unwrap(),
+        "--params",
+        params.to_str().unwrap(),
+    ]);
+    assert!(!output.status.success());
+    assert!(
+        text(&output).contains("vio.depth_gate_chi2 = -1 is invalid"),
+        "{}",
+        text(&output)
+    );
+    assert!(!estimate.exists());
+}

@@ -1,10 +1,9 @@
 //! Each fault, injected into the same flight with the same seed, makes the
 //! VIO drift more across the fault window than the clean run does (the
 //! mildest, lighting flicker, on average over three seeds), and its
-//! covariance shows it: it grows more over the window where the VIO loses
-//! features (or IMU samples, or gates out time-shifted features), and its
-//! NEES rises where the fault fools the VIO (an occluder whose features
-//! move together).
+//! covariance shows it: it grows more over the window, as the VIO loses
+//! features (or IMU samples, or gates out time-shifted features, or the
+//! features an occluder hides and those its edge gives a wrong depth).
 
 mod common;
 
@@ -41,16 +40,26 @@ fn fly(name: &str, faults_toml: &str, seed: Option<u64>) -> VioRun {
     run_vio(&scenario, &VioParams::default()).unwrap_or_else(|e| panic!("{e}"))
 }
 
-/// The clean flights, each flown once for all the tests.
-fn clean(name: &str) -> &'static VioRun {
-    static CIRCLE: OnceLock<VioRun> = OnceLock::new();
+/// Seeds of the circle: the first is the scenario's own (the faults judged
+/// on one flight), all of them for those judged on the mean over flights.
+const SEEDS: [u64; 3] = [1, 2, 3];
+
+/// The clean flight of `name` with `seed` (the hover's own, or one of
+/// [`SEEDS`] for the circle), each flown once for all the tests.
+fn clean(name: &str, seed: u64) -> &'static VioRun {
     static HOVER: OnceLock<VioRun> = OnceLock::new();
-    let cell = if name == "circle" { &CIRCLE } else { &HOVER };
-    cell.get_or_init(|| fly(name, "", None))
+    static CIRCLES: [OnceLock<VioRun>; SEEDS.len()] = [const { OnceLock::new() }; SEEDS.len()];
+    let cell = match name {
+        "circle" => {
+            let index = SEEDS.iter().position(|&s| s == seed);
+            &CIRCLES[index.unwrap_or_else(|| panic!("the circle is flown with SEEDS, not {seed}"))]
+        }
+        _ => &HOVER,
+    };
+    cell.get_or_init(|| fly(name, "", Some(seed)))
 }
 
 /// What a fault window did to a run.
-#[derive(Debug)]
 struct WindowEffect {
     /// Error of the motion the VIO estimated from the window's start to one
     /// second after its end (the drift the fault caused), m.
@@ -59,8 +68,18 @@ struct WindowEffect {
     /// position block's trace) over the same interval, m.
     sigma_growth_m: f64,
     /// Mean NEES of the estimates in the interval, the reference put on
-    /// the estimate's first pose.
+    /// the estimate's first pose (printed, for the README's table).
     nees: f64,
+}
+
+impl std::fmt::Display for WindowEffect {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "drift {:.4} m, sigma growth {:.4} m, mean NEES {:.2}",
+            self.drift_m, self.sigma_growth_m, self.nees
+        )
+    }
 }
 
 fn window_effect(run: &VioRun) -> WindowEffect {
@@ -81,14 +100,14 @@ fn window_effect(run: &VioRun) -> WindowEffect {
             reference[best]
         })
         .collect();
-    let anchored =
-        reference_at_estimate_origin(&nearest, &estimate).unwrap_or_else(|e| panic!("{e}"));
     let index_at = |t_s: f64| estimate.partition_point(|e| (e.timestamp_ns as f64) < t_s * 1e9);
     let (a, b) = (index_at(WINDOW_S.0), index_at(WINDOW_S.1 + 1.0));
     let motion =
         |poses: &[PoseStamped]| poses[a].world_from_body.inverse() * poses[b].world_from_body;
     let drift = motion(&nearest).inverse() * motion(&estimate);
     let sigma = |i: usize| covariances[i].fixed_view::<3, 3>(0, 0).trace().sqrt();
+    let anchored =
+        reference_at_estimate_origin(&nearest, &estimate).unwrap_or_else(|e| panic!("{e}"));
     let nees_values: Vec<f64> = (a..=b)
         .map(|i| {
             let error = pose_error(&anchored[i].world_from_body, &estimate[i].world_from_body);
@@ -102,45 +121,56 @@ fn window_effect(run: &VioRun) -> WindowEffect {
     }
 }
 
-/// How the VIO's covariance must show the fault.
-enum Shows {
-    /// It grows more than in the clean run: the VIO sees the fault.
-    Growth,
-    /// The NEES rises: the fault fools the VIO (a walking person's
-    /// features move consistently, so they pass the motion check).
-    Inconsistency,
-}
-
-fn assert_worse(name: &str, kind: &str, faults_toml: &str, shows: Shows) {
-    let clean = window_effect(clean(name));
+/// Asserts that the fault makes the flight `name` (its own seed) drift more
+/// over the window and its covariance grow more.
+fn assert_worse(name: &str, kind: &str, faults_toml: &str) {
+    let seed = common::scenario_with_cameras(name).seed;
+    let clean = window_effect(clean(name, seed));
     let faulted = window_effect(&fly(name, faults_toml, None));
-    println!("{kind}: clean {clean:.4?}, faulted {faulted:.4?}");
+    println!("{kind}: clean {clean}; faulted {faulted}");
     assert!(
         faulted.drift_m > clean.drift_m,
         "{kind}: drift over the window {:.4} m is not worse than the clean {:.4} m",
         faulted.drift_m,
         clean.drift_m
     );
-    assert_covariance_shows(kind, &clean, &faulted, shows);
+    assert_covariance_grows(kind, &clean, &faulted);
 }
 
-/// Asserts that the faulted run's covariance shows the fault as `shows`
-/// says, against the clean run's.
-fn assert_covariance_shows(kind: &str, clean: &WindowEffect, faulted: &WindowEffect, shows: Shows) {
-    match shows {
-        Shows::Growth => assert!(
-            faulted.sigma_growth_m > clean.sigma_growth_m,
-            "{kind}: the position sigma grew by {:.4} m, no more than the clean {:.4} m",
-            faulted.sigma_growth_m,
-            clean.sigma_growth_m
-        ),
-        Shows::Inconsistency => assert!(
-            faulted.nees > clean.nees,
-            "{kind}: mean NEES {:.2} over the window is not above the clean {:.2}",
-            faulted.nees,
-            clean.nees
-        ),
-    }
+/// Asserts that the fault makes the circle drift more over the window on
+/// the mean over [`SEEDS`], and its covariance grow more on each flight.
+fn assert_worse_on_average(kind: &str, faults_toml: &str) {
+    let effects: Vec<(WindowEffect, WindowEffect)> = SEEDS
+        .iter()
+        .map(|&seed| {
+            let clean = window_effect(clean("circle", seed));
+            let faulted = window_effect(&fly("circle", faults_toml, Some(seed)));
+            let kind = format!("{kind}, seed {seed}");
+            println!("{kind}: clean {clean}; faulted {faulted}");
+            assert_covariance_grows(&kind, &clean, &faulted);
+            (clean, faulted)
+        })
+        .collect();
+    let mean_drift = |pick: fn(&(WindowEffect, WindowEffect)) -> f64| {
+        effects.iter().map(pick).sum::<f64>() / effects.len() as f64
+    };
+    let (clean, faulted) = (mean_drift(|e| e.0.drift_m), mean_drift(|e| e.1.drift_m));
+    println!("{kind}: mean drift over seeds {SEEDS:?}: clean {clean:.4} m, faulted {faulted:.4} m");
+    assert!(
+        faulted > clean,
+        "{kind}: mean drift over seeds {SEEDS:?} {faulted:.4} m is not worse than clean {clean:.4} m"
+    );
+}
+
+/// Asserts that the faulted run's position sigma grows more over the
+/// window than the clean run's.
+fn assert_covariance_grows(kind: &str, clean: &WindowEffect, faulted: &WindowEffect) {
+    assert!(
+        faulted.sigma_growth_m > clean.sigma_growth_m,
+        "{kind}: the position sigma grew by {:.4} m, no more than the clean {:.4} m",
+        faulted.sigma_growth_m,
+        clean.sigma_growth_m
+    );
 }
 
 #[test]
@@ -149,7 +179,6 @@ fn motion_blur() {
         "circle",
         "motion_blur",
         "kind = \"motion_blur\"\nintensity = 1.0\nmax_exposure_ms = 40.0\n",
-        Shows::Growth,
     );
 }
 
@@ -159,43 +188,21 @@ fn lighting_blackout() {
         "circle",
         "lighting blackout",
         "kind = \"lighting\"\nmode = \"blackout\"\n",
-        Shows::Growth,
     );
 }
 
 /// Flicker down to a tenth of the light, at 5 Hz: the VIO tracks through
 /// most of it, so on one flight the extra drift can hide inside the spread
-/// the seed alone gives the clean drift (on the circle's own seed 1 it is
-/// 3.28 cm flickered against 3.31 cm clean), but over flights it is worse
-/// (seeds 1 to 11: worse on 10, by 1.5 cm on average, against clean drifts
-/// of 0.4 to 3.9 cm). So this test compares the mean over seeds 1 to 3;
-/// the covariance grows more on each flight (about twice the clean growth).
+/// the seed alone gives the clean drift (seed 3: 2.95 cm flickered against
+/// 3.17 cm clean), but over flights it is worse (seeds 1 to 3: 2.99 against
+/// 2.24 cm on average; with the VIO before its depth check, over seeds 1
+/// to 11, worse on 10, by 1.5 cm on average). The covariance grows more
+/// on each flight (about twice the clean growth).
 #[test]
 fn lighting_flicker() {
-    const SEEDS: [u64; 3] = [1, 2, 3];
-    let flicker = "kind = \"lighting\"\nmode = \"flicker\"\nfrequency_hz = 5.0\nintensity = 0.9\n";
-    let own_seed = common::scenario_with_cameras("circle").seed;
-    let effects: Vec<(WindowEffect, WindowEffect)> = SEEDS
-        .iter()
-        .map(|&seed| {
-            let clean = match seed == own_seed {
-                true => window_effect(clean("circle")),
-                false => window_effect(&fly("circle", "", Some(seed))),
-            };
-            let faulted = window_effect(&fly("circle", flicker, Some(seed)));
-            let kind = format!("lighting flicker, seed {seed}");
-            println!("{kind}: clean {clean:.4?}, faulted {faulted:.4?}");
-            assert_covariance_shows(&kind, &clean, &faulted, Shows::Growth);
-            (clean, faulted)
-        })
-        .collect();
-    let mean_drift = |pick: fn(&(WindowEffect, WindowEffect)) -> f64| {
-        effects.iter().map(pick).sum::<f64>() / effects.len() as f64
-    };
-    let (clean, faulted) = (mean_drift(|e| e.0.drift_m), mean_drift(|e| e.1.drift_m));
-    assert!(
-        faulted > clean,
-        "mean drift over seeds {SEEDS:?}: flickered {faulted:.4} m is not worse than clean {clean:.4} m"
+    assert_worse_on_average(
+        "lighting flicker",
+        "kind = \"lighting\"\nmode = \"flicker\"\nfrequency_hz = 5.0\nintensity = 0.9\n",
     );
 }
 
@@ -207,7 +214,6 @@ fn occluder() {
         "hover",
         "occluder",
         "kind = \"occluder\"\ndistance_m = 1.0\nspan_m = 3.0\n",
-        Shows::Inconsistency,
     );
 }
 
@@ -217,16 +223,17 @@ fn imu_dropout() {
         "circle",
         "imu_dropout",
         "kind = \"imu_dropout\"\nintensity = 0.5\nburst_s = 0.2\n",
-        Shows::Growth,
     );
 }
 
+/// A 20 ms offset: the VIO gates out the features it shifts most (and
+/// the depth check more), so on one flight the extra drift can be small
+/// (seed 1: 2.23 against 2.22 cm; seeds 2 and 3: 3.87 against 1.34, 5.44
+/// against 3.17 cm), and the test compares the mean over seeds.
 #[test]
 fn camera_imu_time_offset() {
-    assert_worse(
-        "circle",
+    assert_worse_on_average(
         "camera_imu_time_offset",
         "kind = \"camera_imu_time_offset\"\nintensity = 1.0\nmax_offset_ms = 20.0\n",
-        Shows::Growth,
     );
 }

@@ -2,7 +2,13 @@
 //! RANSAC over minimal sets of three 3D-3D matches (Kabsch / Umeyama
 //! without scale), scored by reprojection in the current image, the best
 //! refined by Gauss-Newton on the inliers' reprojection errors (3D-2D: a
-//! stereo depth is far noisier than its image position). It rejects
+//! stereo depth is far noisier than its image position). An inlier must
+//! also keep its depth: its two triangulations, the previous one moved by
+//! the motion, must agree within their covariances. A camera that barely
+//! moves sees a landmark in the same place whatever its depth, so the
+//! reprojection alone passes a stereo match gone wrong (a patch straddling
+//! the edge of something nearer, matched to the nearer surface in the right
+//! image), whose too-small depth the filter would then trust. It rejects
 //! the tracks that do not move with the scene before the filter sees them,
 //! and gives the visual motion the initialisation aligns the IMU to.
 
@@ -17,6 +23,10 @@ pub struct Match {
     pub previous: Vector3<f64>,
     /// Triangulated in the current left camera, m (used by the minimal solver).
     pub current: Vector3<f64>,
+    /// Covariance of `previous`, m^2.
+    pub previous_covariance: Matrix3<f64>,
+    /// Covariance of `current`, m^2.
+    pub current_covariance: Matrix3<f64>,
     /// Observed in the current left image, normalised coordinates.
     pub observed: Vector2<f64>,
 }
@@ -71,6 +81,22 @@ fn reprojection_error(current_from_previous: &SE3, m: &Match) -> f64 {
     (Vector2::new(p.x / p.z, p.y / p.z) - m.observed).norm()
 }
 
+/// The squared Mahalanobis distance (3 DoF) between a match's current
+/// triangulation and its previous one moved by a hypothesis, under the sum
+/// of their covariances; infinite when that sum is singular.
+fn depth_disagreement(current_from_previous: &SE3, m: &Match) -> f64 {
+    let rotation = current_from_previous
+        .rotation
+        .to_rotation_matrix()
+        .into_inner();
+    let moved = (current_from_previous * Point3::from(m.previous)).coords;
+    let difference = m.current - moved;
+    let covariance = m.current_covariance + rotation * m.previous_covariance * rotation.transpose();
+    covariance
+        .cholesky()
+        .map_or(f64::INFINITY, |c| difference.dot(&c.solve(&difference)))
+}
+
 /// A small deterministic generator for the minimal sets (SplitMix64), so
 /// that the VIO gives the same answer every run.
 struct Draws(u64);
@@ -87,12 +113,15 @@ impl Draws {
 
 /// RANSAC over triples of matches; `threshold` on the reprojection error
 /// (normalised units), `seed` fixes the draws. The best hypothesis is
-/// refitted on its inliers. `None` with fewer than 6 matches or no
-/// hypothesis with at least 5 inliers.
+/// refitted on its inliers; the final inliers also pass `depth_gate` on
+/// [`depth_disagreement`] (chi-square, 3 DoF; infinite to skip it).
+/// `None` with fewer than 6 matches or no hypothesis with at least 5
+/// inliers.
 pub fn estimate_motion(
     matches: &[Match],
     iterations: usize,
     threshold: f64,
+    depth_gate: f64,
     seed: u64,
 ) -> Option<MotionEstimate> {
     if matches.len() < 6 {
@@ -150,7 +179,10 @@ pub fn estimate_motion(
     let refined = refine_reprojection(aligned, &inlier_matches);
     let inliers: Vec<bool> = matches
         .iter()
-        .map(|m| reprojection_error(&refined, m) < threshold)
+        .map(|m| {
+            reprojection_error(&refined, m) < threshold
+                && depth_disagreement(&refined, m) <= depth_gate
+        })
         .collect();
     let inlier_count = inliers.iter().filter(|i| **i).count();
     Some(MotionEstimate {
@@ -226,6 +258,8 @@ mod tests {
                 Match {
                     previous,
                     current,
+                    previous_covariance: Matrix3::identity() * 1e-4,
+                    current_covariance: Matrix3::identity() * 1e-4,
                     observed: Vector2::new(current.x / current.z, current.y / current.z),
                 }
             })
@@ -259,7 +293,7 @@ mod tests {
             m.observed += Vector2::new(0.05 + i as f64 * 1e-3, -0.03);
             m.current += Vector3::new(0.3, 0.1, -0.2);
         }
-        let estimate = estimate_motion(&matches, 200, 2e-3, 7).unwrap();
+        let estimate = estimate_motion(&matches, 200, 2e-3, f64::INFINITY, 7).unwrap();
         assert!(
             (estimate.current_from_previous.translation.vector - motion.translation.vector).norm()
                 < 1e-9
@@ -273,16 +307,40 @@ mod tests {
                 .all(|(i, inlier)| *inlier == (i % 3 != 0))
         );
         assert_eq!(
-            estimate_motion(&matches, 200, 2e-3, 7),
+            estimate_motion(&matches, 200, 2e-3, f64::INFINITY, 7),
             Some(estimate),
             "deterministic"
         );
     }
 
     #[test]
+    fn a_match_whose_depth_changed_is_an_outlier_though_it_reprojects() {
+        // A camera at rest sees every landmark where it was, whatever its
+        // depth: a third of the previous triangulations are moved along
+        // their rays to 40 % of their depth (a wrong stereo match), which
+        // only the depth check can tell.
+        let mut matches = scene(&SE3::identity(), 30);
+        for m in matches.iter_mut().step_by(3) {
+            m.previous *= 0.4;
+        }
+        let depth_checked = estimate_motion(&matches, 100, 2e-3, 16.27, 3).unwrap();
+        assert!(
+            depth_checked
+                .inliers
+                .iter()
+                .enumerate()
+                .all(|(i, inlier)| *inlier == (i % 3 != 0)),
+            "{:?}",
+            depth_checked.inliers
+        );
+        let unchecked = estimate_motion(&matches, 100, 2e-3, f64::INFINITY, 3).unwrap();
+        assert!(unchecked.inliers.iter().all(|inlier| *inlier));
+    }
+
+    #[test]
     fn too_few_or_degenerate_matches_give_none() {
         let matches = scene(&SE3::identity(), 4);
-        assert!(estimate_motion(&matches, 50, 1e-3, 1).is_none());
+        assert!(estimate_motion(&matches, 50, 1e-3, f64::INFINITY, 1).is_none());
         let collinear: Vec<Vector3<f64>> =
             (0..5).map(|i| Vector3::new(i as f64, 0.0, 2.0)).collect();
         assert!(rigid_alignment(&collinear, &collinear).is_none());

@@ -5,10 +5,11 @@
 //! frames are tracked and their stereo motion chained; then gravity and the
 //! velocity are solved for, the filter starts at the window's first frame
 //! and replays the window. From then on each frame propagates the filter
-//! with the IMU, tracks features (predicted by the gyro rotation), rejects
-//! tracks that disagree with the scene's motion (RANSAC over 3D-3D
-//! matches), updates against the previous frame's landmarks and clones
-//! the pose. With no usable features (blackout, blur, occlusion) it
+//! with the IMU, tracks features (predicted by the gyro rotation), keeps
+//! the landmarks that move with the scene and keep their depth (RANSAC
+//! over 3D-3D matches, [`super::motion`]: a landmark triangulated at only
+//! one of the two frames cannot be checked and is left out), updates
+//! against the previous keyframe's landmarks and clones the pose. With no usable features (blackout, blur, occlusion) it
 //! propagates on the IMU alone and its covariance grows; with no IMU
 //! samples (dropout) it holds the last one across the gap.
 
@@ -55,6 +56,10 @@ pub struct VioParams {
     pub ransac_iterations: usize,
     /// RANSAC inlier threshold, px.
     pub ransac_threshold_px: f64,
+    /// Chi-square gate (3 DoF) on the disagreement of a motion-check
+    /// inlier's two triangulations ([`crate::vio::motion`]); 16.27, the
+    /// 99.9 % point, by default; infinite turns the depth check off.
+    pub depth_gate_chi2: f64,
     /// Initial tilt uncertainty, rad.
     pub initial_tilt_sigma_rad: f64,
     /// Initial velocity uncertainty, m/s.
@@ -98,6 +103,7 @@ impl Default for VioParams {
             init_window_s: 1.0,
             ransac_iterations: 64,
             ransac_threshold_px: 3.0,
+            depth_gate_chi2: 16.27,
             initial_tilt_sigma_rad: 0.02,
             initial_velocity_sigma_m_s: 0.1,
             initial_gyro_bias_sigma_rad_s: 0.005,
@@ -243,6 +249,13 @@ impl Vio {
                     expected: "a finite number > 0",
                 });
             }
+        }
+        if params.depth_gate_chi2.is_nan() || params.depth_gate_chi2 <= 0.0 {
+            return Err(VioError::Param {
+                field: "depth_gate_chi2",
+                value: params.depth_gate_chi2,
+                expected: "a number > 0 (inf turns the depth check off)",
+            });
         }
         let focal = calibration.rig.left.fx.max(calibration.rig.left.fy);
         Ok(Self {
@@ -451,23 +464,20 @@ impl Vio {
             &matches,
             params.ransac_iterations,
             self.ransac_threshold_normalised,
+            params.depth_gate_chi2,
             features.timestamp_ns,
         );
-        let rejected: Vec<usize> = match &motion {
+        // The motion check's inliers; every landmark when it could not run
+        // (the filter's gate alone then).
+        let kept: Vec<LandmarkObservation> = match &motion {
             Some(estimate) => matches
                 .iter()
                 .zip(&estimate.inliers)
-                .filter(|(_, inlier)| !**inlier)
-                .map(|((index, _), _)| *index)
+                .filter(|(_, inlier)| **inlier)
+                .map(|((index, _), _)| landmarks[*index])
                 .collect(),
-            None => Vec::new(),
+            None => landmarks,
         };
-        let kept: Vec<LandmarkObservation> = landmarks
-            .iter()
-            .enumerate()
-            .filter(|(i, _)| !rejected.contains(i))
-            .map(|(_, l)| *l)
-            .collect();
         let used = filter.update(
             &self.camera_from_imu,
             &kept,
@@ -528,6 +538,7 @@ impl Vio {
                     &matches,
                     self.params.ransac_iterations,
                     self.ransac_threshold_normalised,
+                    self.params.depth_gate_chi2,
                     timestamp_ns,
                 )?;
                 let imu_from_camera = self.calibration.imu_from_left_camera;
@@ -699,6 +710,8 @@ fn pair_up(
                 Match {
                     previous: point.point_in_left,
                     current: now.point_in_left,
+                    previous_covariance: point.covariance,
+                    current_covariance: now.covariance,
                     observed,
                 },
             ));
@@ -718,6 +731,7 @@ fn check_motion(
     matches: &[(usize, Match)],
     iterations: usize,
     threshold_normalised: f64,
+    depth_gate: f64,
     timestamp_ns: i64,
 ) -> Option<MotionEstimate> {
     let matches: Vec<Match> = matches.iter().map(|(_, m)| *m).collect();
@@ -725,6 +739,7 @@ fn check_motion(
         &matches,
         iterations,
         threshold_normalised,
+        depth_gate,
         timestamp_ns as u64,
     )
 }
