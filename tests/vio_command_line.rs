@@ -103,21 +103,40 @@ fn vio_runs_on_a_euroc_style_folder_and_evaluate_reports_ate_and_nees() {
     assert!(report.contains("RPE over   0.5 m"), "{report}");
 }
 
-#[test]
-fn vio_names_the_missing_file_and_keeps_an_existing_output() {
-    let dir = tempfile::tempdir().unwrap();
-    let dataset = dir.path().join("hover");
+/// `muse vio` on a 2 s hover generated into `dir`, into `dir/estimate.tum`,
+/// with the `extra` arguments, after `prepare` had the dataset and the
+/// estimate's path: the output, and the estimate's path.
+fn vio_on_hover(
+    dir: &Path,
+    prepare: impl FnOnce(&Path, &Path),
+    extra: &[&str],
+) -> (std::process::Output, std::path::PathBuf) {
+    let dataset = dir.join("hover");
     generate("hover", "2", &dataset);
-    std::fs::remove_file(dataset.join("mav0/cam1/sensor.yaml")).unwrap();
-    let estimate = dir.path().join("estimate.tum");
-    std::fs::write(&estimate, "# an earlier result\n").unwrap();
-    let output = muse(&[
+    let estimate = dir.join("estimate.tum");
+    prepare(&dataset, &estimate);
+    let mut args = vec![
         "vio",
         "--dataset",
         dataset.to_str().unwrap(),
         "--out",
         estimate.to_str().unwrap(),
-    ]);
+    ];
+    args.extend_from_slice(extra);
+    (muse(&args), estimate)
+}
+
+#[test]
+fn vio_names_the_missing_file_and_keeps_an_existing_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let (output, estimate) = vio_on_hover(
+        dir.path(),
+        |dataset, estimate| {
+            std::fs::remove_file(dataset.join("mav0/cam1/sensor.yaml")).unwrap();
+            std::fs::write(estimate, "# an earlier result\n").unwrap();
+        },
+        &[],
+    );
     assert!(!output.status.success());
     assert!(
         text(&output).contains("cam1/sensor.yaml"),
@@ -128,6 +147,25 @@ fn vio_names_the_missing_file_and_keeps_an_existing_output() {
         std::fs::read_to_string(&estimate).unwrap(),
         "# an earlier result\n"
     );
+}
+
+#[test]
+fn vio_names_a_setting_out_of_range_and_writes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let params = dir.path().join("vio.toml");
+    std::fs::write(&params, "depth_gate_chi2 = -1.0\n").unwrap();
+    let (output, estimate) = vio_on_hover(
+        dir.path(),
+        |_, _| {},
+        &["--params", params.to_str().unwrap()],
+    );
+    assert!(!output.status.success());
+    assert!(
+        text(&output).contains("vio.depth_gate_chi2 = -1 is invalid"),
+        "{}",
+        text(&output)
+    );
+    assert!(!estimate.exists());
 }
 
 #[test]
@@ -147,30 +185,4 @@ fn evaluate_names_the_bad_line_of_a_trajectory() {
     assert!(!output.status.success());
     let message = text(&output);
     assert!(message.contains("est.tum:2:7"), "{message}");
-}
-
-#[test]
-fn vio_names_a_setting_out_of_range_and_writes_nothing() {
-    let dir = tempfile::tempdir().unwrap();
-    let dataset = dir.path().join("hover");
-    generate("hover", "2", &dataset);
-    let params = dir.path().join("vio.toml");
-    std::fs::write(&params, "depth_gate_chi2 = -1.0\n").unwrap();
-    let estimate = dir.path().join("estimate.tum");
-    let output = muse(&[
-        "vio",
-        "--dataset",
-        dataset.to_str().unwrap(),
-        "--out",
-        estimate.to_str().unwrap(),
-        "--params",
-        params.to_str().unwrap(),
-    ]);
-    assert!(!output.status.success());
-    assert!(
-        text(&output).contains("vio.depth_gate_chi2 = -1 is invalid"),
-        "{}",
-        text(&output)
-    );
-    assert!(!estimate.exists());
 }
