@@ -1,6 +1,7 @@
 //! Each fault, injected into the same flight with the same seed, makes the
 //! VIO drift more across the fault window than the clean run does (the
-//! mildest, lighting flicker, on average over three seeds), and its
+//! two it partly rides out, lighting flicker and a camera-IMU time offset,
+//! on average over three seeds), and its
 //! covariance shows it: it grows more over the window, as the VIO loses
 //! features (or IMU samples, or gates out time-shifted features, or the
 //! features an occluder hides and those its edge gives a wrong depth).

@@ -91,8 +91,8 @@ impl Dense {
     /// stay in registers down all the rows ([`Self::accumulate_block`]),
     /// so that nothing but the weights and the inputs is loaded in the
     /// inner loop. Blocks of 64 columns (four AVX-512 registers an input,
-    /// three inputs' 12 of the 32), then 16 and 8 for what is left (one
-    /// register), then single columns. Each output sums its bias and then
+    /// three inputs' 12 of the 32), then 16 and 8 for what is left (an
+    /// AVX-512 and an AVX register), then single columns. Each output sums its bias and then
     /// the rows in order, one fused multiply-add each.
     #[inline(always)]
     fn apply_each<const N: usize>(&self, xs: [&[f32]; N]) -> [Vec<f32>; N] {
