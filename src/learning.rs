@@ -207,10 +207,12 @@ pub struct TrainArgs {
     /// raw samples.
     #[arg(long, default_value = "resnet", value_parser = ["resnet", "samples"])]
     imu_encoder: String,
-    /// The covariance predicted outright (free, the paper's) or as a
+    /// The covariance predicted outright (free, the paper's), as a
     /// correction of the VIO's reported covariance (filter; the VIO's
-    /// covariance is then needed at run time too).
-    #[arg(long, default_value = "free", value_parser = ["free", "filter"])]
+    /// covariance is then needed at run time too), or as a correction of
+    /// the training errors' covariance at the frame's index in the window
+    /// (empirical).
+    #[arg(long, default_value = "free", value_parser = ["free", "filter", "empirical"])]
     covariance_base: String,
     /// Passes over the training windows [default: 2]; with --resume, the
     /// total to continue to [default: the resumed training's own].
@@ -264,10 +266,10 @@ pub fn run_train_command(args: &TrainArgs) -> Result<()> {
                 ImuInput::Resnet
             },
         },
-        covariance_base: if args.covariance_base == "filter" {
-            CovarianceBase::Filter
-        } else {
-            CovarianceBase::Free
+        covariance_base: match args.covariance_base.as_str() {
+            "filter" => CovarianceBase::Filter,
+            "empirical" => CovarianceBase::Empirical,
+            _ => CovarianceBase::Free,
         },
     };
     let state_path = ModelDir::new(&args.out).state();

@@ -22,7 +22,7 @@ use nalgebra::Matrix6;
 use serde::{Deserialize, Serialize};
 
 use super::flight::FlightRecord;
-use super::model::Recalibration;
+use super::model::{Recalibration, floored_cholesky};
 use super::predict::MuseEstimator;
 use super::window::{StreamInputs, WINDOW_FRAMES, Window, cut_window};
 use crate::metrics::nees::POSE_DOF;
@@ -58,6 +58,21 @@ impl EmpiricalCovariances {
     pub fn prediction(&self, k: usize) -> Gaussian6 {
         let values = &self.covariances[k.min(self.covariances.len().saturating_sub(1))];
         Gaussian6::zero_mean(Matrix6::from_row_slice(values))
+    }
+
+    /// The covariance base of a [`super::model::CovarianceBase::Empirical`]
+    /// model: each index's covariance as its floored Cholesky factor,
+    /// row-major. The anchor's errors are zero by construction, so index 0
+    /// takes index 1's factor rather than the floor's, which would whiten
+    /// any mean the network predicts there into a huge residual.
+    pub fn cholesky_factors(&self) -> Vec<Vec<f64>> {
+        (0..self.covariances.len())
+            .map(|k| {
+                let values = &self.covariances[k.max(1).min(self.covariances.len() - 1)];
+                let factor = floored_cholesky(&Matrix6::from_row_slice(values));
+                factor.transpose().as_slice().to_vec()
+            })
+            .collect()
     }
 }
 

@@ -4,6 +4,7 @@
 use burn::tensor::{Device, Tensor, TensorData};
 use nalgebra::{Matrix6, Vector6};
 
+use super::evaluation::EmpiricalCovariances;
 use super::model::{CovarianceBase, MuseInput, Normalisation, Recalibration};
 use super::window::{ODOMETRY_FEATURE_DIM, StreamInputs, Window};
 
@@ -96,7 +97,24 @@ pub fn fit_normalisation(windows: &[Window], inputs: StreamInputs) -> Normalisat
         target_scale,
         precision: precision.transpose().as_slice().to_vec(),
         recalibration: Recalibration::NONE,
+        empirical_factors: Vec::new(),
     }
+}
+
+/// [`fit_normalisation`] for a model whose covariance base is `base`, with
+/// the [`CovarianceBase::Empirical`] factors from `empirical` (fitted to
+/// the same windows' errors) when it needs them.
+pub fn fit_normalisation_for(
+    windows: &[Window],
+    inputs: StreamInputs,
+    base: CovarianceBase,
+    empirical: &EmpiricalCovariances,
+) -> Normalisation {
+    let mut normalisation = fit_normalisation(windows, inputs);
+    if base == CovarianceBase::Empirical {
+        normalisation.empirical_factors = empirical.cholesky_factors();
+    }
+    normalisation
 }
 
 /// `(x - mean) / std` of each row of `values`, appended to `out`.
@@ -120,14 +138,17 @@ pub struct Batch {
     pub input: MuseInput,
     /// `xi / target_scale`, `[batch, frames, 6]`.
     pub target: Tensor<3>,
-    /// For a [`CovarianceBase::Filter`] model, the covariance base of each
-    /// frame in normalised units.
+    /// For a model with a covariance base other than
+    /// [`CovarianceBase::Free`], the covariance base of each frame in
+    /// normalised units.
     pub base: Option<CovarianceBaseTensors>,
 }
 
 /// Per frame `A = diag(target_scale)^-1 F` of a [`CovarianceBase::Filter`]
-/// model (`F` the Cholesky factor of the VIO covariance), so that the
-/// normalised covariance is `A (L D L^T) A^T`.
+/// or [`CovarianceBase::Empirical`] model (`F` the Cholesky factor of the
+/// VIO covariance or of the frame index's empirical one,
+/// [`Normalisation::covariance_factor`]), so that the normalised covariance
+/// is `A (L D L^T) A^T`.
 #[derive(Debug, Clone)]
 pub struct CovarianceBaseTensors {
     /// `A^-1`, lower triangular, `[batch, frames, 6, 6]`: whitens a
@@ -183,15 +204,16 @@ pub fn batch(
             odometry: tensor(odometry, ODOMETRY_FEATURE_DIM),
         },
         target: tensor(target, 6),
-        base: (base == CovarianceBase::Filter)
-            .then(|| base_tensors(windows, normalisation, device)),
+        base: (base != CovarianceBase::Free)
+            .then(|| base_tensors(windows, normalisation, base, device)),
     }
 }
 
-/// The normalised covariance base of every frame of `windows`.
+/// The normalised covariance base `base` of every frame of `windows`.
 fn base_tensors(
     windows: &[&Window],
     normalisation: &Normalisation,
+    base: CovarianceBase,
     device: &Device,
 ) -> CovarianceBaseTensors {
     let frames = windows[0].len();
@@ -201,9 +223,8 @@ fn base_tensors(
         .try_inverse()
         .unwrap_or_else(Matrix6::identity);
     for window in windows {
-        for covariance in &window.vio_covariance_absolute {
-            let factor =
-                inverse_scale * normalisation.covariance_factor(CovarianceBase::Filter, covariance);
+        for (frame, covariance) in window.vio_covariance_absolute.iter().enumerate() {
+            let factor = inverse_scale * normalisation.covariance_factor(base, frame, covariance);
             log_det.push(factor.diagonal().iter().map(|d| d.ln()).sum::<f64>() as f32);
             let inverse = factor
                 .solve_lower_triangular(&Matrix6::identity())
@@ -225,4 +246,60 @@ fn base_tensors(
 pub fn precision_tensor(normalisation: &Normalisation, device: &Device) -> Tensor<2> {
     let values: Vec<f32> = normalisation.precision.iter().map(|&v| v as f32).collect();
     Tensor::from_data(TensorData::new(values, [6, 6]), device)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::muse::synthetic::mis_scaled_flight;
+    use crate::muse::window::cut_window;
+
+    #[test]
+    fn the_empirical_base_depends_on_the_frame_index_only() {
+        let inputs = StreamInputs::PRETRAINED;
+        let flight = mis_scaled_flight("base", 60, 0.05, 0.002, 2);
+        let windows: Vec<Window> = [0, 11, 23]
+            .iter()
+            .map(|&start| cut_window(&flight, start, 30, inputs))
+            .collect();
+        let empirical = EmpiricalCovariances::fit(&windows).expect("fitted");
+        let normalisation =
+            fit_normalisation_for(&windows, inputs, CovarianceBase::Empirical, &empirical);
+        let refs: Vec<&Window> = windows.iter().collect();
+        let base = batch(
+            &refs,
+            &normalisation,
+            CovarianceBase::Empirical,
+            &Device::flex(),
+        )
+        .base
+        .expect("a base");
+        let whitening = base.whitening.into_data().try_to_vec::<f32>().expect("f32");
+        let log_det = base.log_det.into_data().try_to_vec::<f32>().expect("f32");
+        let scale = Matrix6::from_diagonal(&Vector6::from(normalisation.target_scale));
+        for w in 0..windows.len() {
+            for i in 0..30 {
+                // `A = diag(scale)^-1 F_i`, F_i F_i^T the index's covariance
+                // (frame 1's at the anchor).
+                let covariance = empirical.prediction(i.max(1)).covariance;
+                let a = scale.try_inverse().expect("diagonal")
+                    * covariance.cholesky().expect("SPD").l();
+                let at = w * 30 + i;
+                let row_major =
+                    Matrix6::from_row_slice(&whitening[at * 36..(at + 1) * 36]).cast::<f64>();
+                let product = row_major * a;
+                assert!(
+                    (product - Matrix6::identity()).norm() < 1e-3,
+                    "window {w} frame {i}: A^-1 A = {product}"
+                );
+                let expected: f64 = a.diagonal().iter().map(|d| d.ln()).sum();
+                assert!((f64::from(log_det[at]) - expected).abs() < 1e-4 * expected.abs());
+            }
+        }
+        assert!(
+            batch(&refs, &normalisation, CovarianceBase::Free, &Device::flex())
+                .base
+                .is_none()
+        );
+    }
 }

@@ -51,7 +51,13 @@ pub enum MuseMode {
 /// `Sigma = F (L D L^T) F^T` with `F = chol(C)`, so that the
 /// zero-initialised decoder starts at the filter's covariance and learns
 /// where to widen, narrow or turn it. It needs the VIO's covariance at run
-/// time as well as in training.
+/// time as well as in training. `Empirical` does the same with the
+/// empirical baseline's covariance of the frame's index in the window
+/// (fitted on the training windows' errors, stored in the model's
+/// [`Normalisation::empirical_factors`]): the decoder starts at the
+/// empirical baseline, which grows with the frames since the window's
+/// anchor as drift does, and learns where the inputs say to depart from
+/// it. It needs nothing at run time but the frame's index.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum CovarianceBase {
@@ -60,6 +66,9 @@ pub enum CovarianceBase {
     Free,
     /// `Sigma` predicted relative to the VIO's reported covariance.
     Filter,
+    /// `Sigma` predicted relative to the training errors' covariance at the
+    /// frame's index in the window.
+    Empirical,
 }
 
 /// How the three streams' tokens are ordered (module doc).
@@ -142,6 +151,12 @@ pub struct Normalisation {
     /// saved before it existed).
     #[serde(default)]
     pub recalibration: Recalibration,
+    /// For a [`CovarianceBase::Empirical`] model, the Cholesky factor of the
+    /// training errors' covariance at each frame index of a window (m,
+    /// rad; lower triangular, row-major 6x6, eigenvalues raised to
+    /// [`BASE_VARIANCE_FLOOR`] first); empty for the other bases.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub empirical_factors: Vec<Vec<f64>>,
 }
 
 /// A recalibration of predicted covariances, fitted on validation flights
@@ -195,23 +210,27 @@ impl Default for Recalibration {
 
 impl Normalisation {
     /// The factor `F` that maps the decoder's LDL covariance to physical
-    /// units (m, rad), `Sigma = F (L D L^T) F^T`: `diag(target_scale)` for a
+    /// units (m, rad), `Sigma = F (L D L^T) F^T`, for frame `frame` of a
+    /// window (0 the anchor): `diag(target_scale)` for a
     /// [`CovarianceBase::Free`] model, the Cholesky factor of the frame's
     /// VIO covariance `vio_covariance` for a [`CovarianceBase::Filter`]
-    /// one (eigenvalues raised to [`BASE_VARIANCE_FLOOR`] first, so that any
-    /// reported covariance gives a factor).
+    /// one, and [`Self::empirical_factors`] at `frame` for a
+    /// [`CovarianceBase::Empirical`] one (the last index's beyond them).
     pub fn covariance_factor(
         &self,
         base: CovarianceBase,
+        frame: usize,
         vio_covariance: &Matrix6<f64>,
     ) -> Matrix6<f64> {
         match base {
             CovarianceBase::Free => Matrix6::from_diagonal(&Vector6::from(self.target_scale)),
-            CovarianceBase::Filter => with_eigenvalues_floored(vio_covariance, BASE_VARIANCE_FLOOR)
-                .cholesky()
+            CovarianceBase::Filter => floored_cholesky(vio_covariance),
+            CovarianceBase::Empirical => self
+                .empirical_factors
+                .get(frame.min(self.empirical_factors.len().saturating_sub(1)))
                 .map_or_else(
                     || Matrix6::identity() * BASE_VARIANCE_FLOOR.sqrt(),
-                    |c| c.l(),
+                    |factor| Matrix6::from_row_slice(factor),
                 ),
         }
     }
@@ -236,9 +255,21 @@ impl Normalisation {
     }
 }
 
-/// Smallest eigenvalue of a VIO covariance used as a covariance base, m^2
-/// or rad^2 (a filter's first frames can report a near-singular one).
+/// Smallest eigenvalue of a covariance used as a covariance base, m^2 or
+/// rad^2 (a filter's first frames can report a near-singular one, and the
+/// errors at a window's anchor are zero).
 pub const BASE_VARIANCE_FLOOR: f64 = 1e-10;
+
+/// The Cholesky factor of `covariance` with its eigenvalues raised to
+/// [`BASE_VARIANCE_FLOOR`], so that any covariance gives a factor.
+pub(super) fn floored_cholesky(covariance: &Matrix6<f64>) -> Matrix6<f64> {
+    with_eigenvalues_floored(covariance, BASE_VARIANCE_FLOOR)
+        .cholesky()
+        .map_or_else(
+            || Matrix6::identity() * BASE_VARIANCE_FLOOR.sqrt(),
+            |c| c.l(),
+        )
+}
 
 /// What a model is: its switches (the sizes are the paper's).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

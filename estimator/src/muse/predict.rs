@@ -106,14 +106,15 @@ impl MuseEstimator {
                     .enumerate()
                     .map(|(i, vio_covariance)| {
                         let at = w * frames + i;
-                        recalibration.applied(
-                            normalisation.network_gaussian(
-                                &means[at * 6..(at + 1) * 6],
-                                &ldl[at * LDL_DIM..(at + 1) * LDL_DIM],
-                                &normalisation
-                                    .covariance_factor(config.spec.covariance_base, vio_covariance),
+                        recalibration.applied(normalisation.network_gaussian(
+                            &means[at * 6..(at + 1) * 6],
+                            &ldl[at * LDL_DIM..(at + 1) * LDL_DIM],
+                            &normalisation.covariance_factor(
+                                config.spec.covariance_base,
+                                i,
+                                vio_covariance,
                             ),
-                        )
+                        ))
                     })
                     .collect()
             })
@@ -209,7 +210,9 @@ pub(crate) fn untrained_estimator(
         inputs,
         covariance_base: base,
     };
-    let normalisation = super::inputs::fit_normalisation(windows, inputs);
+    let empirical =
+        super::evaluation::EmpiricalCovariances::fit(windows).expect("windows of one length");
+    let normalisation = super::inputs::fit_normalisation_for(windows, inputs, base, &empirical);
     let config = MuseConfig::paper(spec, normalisation, "test".into());
     MuseEstimator::new(config.init(&Device::flex()), config)
 }
@@ -217,6 +220,7 @@ pub(crate) fn untrained_estimator(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::muse::evaluation::EmpiricalCovariances;
     use crate::muse::model::{BASE_VARIANCE_FLOOR, CovarianceBase};
     use crate::muse::synthetic::mis_scaled_flight;
     use crate::muse::window::{StreamInputs, with_eigenvalues_floored};
@@ -232,18 +236,33 @@ mod tests {
         }
         flight.frames[3].vio_covariance = Matrix6::zeros();
         let inputs = StreamInputs::PRETRAINED;
-        let window = cut_window(&flight, 0, 20, inputs);
-        for base in [CovarianceBase::Free, CovarianceBase::Filter] {
-            let estimator = untrained_estimator(std::slice::from_ref(&window), base);
+        let windows = [
+            cut_window(&flight, 0, 20, inputs),
+            cut_window(&flight, 7, 20, inputs),
+        ];
+        let window = &windows[0];
+        let empirical = EmpiricalCovariances::fit(&windows).expect("fitted");
+        for base in [
+            CovarianceBase::Free,
+            CovarianceBase::Filter,
+            CovarianceBase::Empirical,
+        ] {
+            let estimator = untrained_estimator(&windows, base);
             let scale = Vector6::from(estimator.config().normalisation.target_scale);
-            for (prediction, vio) in estimator
-                .predict(&window)
+            for (i, (prediction, vio)) in estimator
+                .predict(window)
                 .iter()
                 .zip(&window.vio_covariance_absolute)
+                .enumerate()
             {
                 let expected = match base {
                     CovarianceBase::Free => Matrix6::from_diagonal(&scale.component_mul(&scale)),
                     CovarianceBase::Filter => with_eigenvalues_floored(vio, BASE_VARIANCE_FLOOR),
+                    // The anchor (frame 0) takes frame 1's.
+                    CovarianceBase::Empirical => with_eigenvalues_floored(
+                        &empirical.prediction(i.max(1)).covariance,
+                        BASE_VARIANCE_FLOOR,
+                    ),
                 };
                 let difference = (prediction.covariance - expected).norm() / expected.norm();
                 assert!(

@@ -452,6 +452,8 @@ pub struct MuseStream {
     covariance_base: CovarianceBase,
     states: Vec<BlockState>,
     anchor: Option<AnchorFrame>,
+    /// Frames pushed since the anchor (the anchor included).
+    frames: usize,
 }
 
 /// Runs a frame's tokens, in order, through every block, advancing their
@@ -491,6 +493,7 @@ impl MuseStream {
             inputs: config.spec.inputs,
             covariance_base: config.spec.covariance_base,
             anchor: None,
+            frames: 0,
         })
     }
 
@@ -502,6 +505,7 @@ impl MuseStream {
             .map(BlockWeights::initial_state)
             .collect();
         self.anchor = None;
+        self.frames = 0;
     }
 
     /// Takes the next frame and returns the Gaussian over its error `xi`
@@ -523,11 +527,13 @@ impl MuseStream {
             standardised(&vio.odometry_features(), &n.odometry_mean, &n.odometry_std),
         ];
         let (mean, ldl) = network(self, &inputs);
+        let frame = self.frames;
+        self.frames += 1;
         let n = &self.normalisation;
         n.physical_gaussian(
             &mean,
             &ldl,
-            &n.covariance_factor(self.covariance_base, &vio.covariance),
+            &n.covariance_factor(self.covariance_base, frame, &vio.covariance),
         )
     }
 }
@@ -571,7 +577,8 @@ fn network_body(stream: &mut MuseStream, inputs: &[Vec<f32>; 3]) -> (Vec<f32>, V
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::muse::inputs::fit_normalisation;
+    use crate::muse::evaluation::EmpiricalCovariances;
+    use crate::muse::inputs::fit_normalisation_for;
     use crate::muse::ldl::LDL_DIM;
     use crate::muse::mamba::MambaConfig;
     use crate::muse::model::{Modalities, ModelSpec, MuseMode};
@@ -591,7 +598,11 @@ mod tests {
             inputs: INPUTS,
             covariance_base: CovarianceBase::Free,
         };
-        let normalisation = fit_normalisation(std::slice::from_ref(window), INPUTS);
+        let windows = std::slice::from_ref(window);
+        let empirical = EmpiricalCovariances::fit(windows).expect("fitted");
+        // With the empirical base's factors, which the other bases ignore.
+        let normalisation =
+            fit_normalisation_for(windows, INPUTS, CovarianceBase::Empirical, &empirical);
         MuseConfig::paper(spec, normalisation, "test".into())
     }
     use burn::tensor::Device;
@@ -629,7 +640,11 @@ mod tests {
                 skip.output = random(6, 6);
             }
         }
-        for base in [CovarianceBase::Free, CovarianceBase::Filter] {
+        for base in [
+            CovarianceBase::Free,
+            CovarianceBase::Filter,
+            CovarianceBase::Empirical,
+        ] {
             config.spec.covariance_base = base;
             let mut stream = MuseStream::new(&model, &config).expect("interleaved");
             let estimator = MuseEstimator::new(model.clone(), config.clone());

@@ -37,9 +37,11 @@ use super::evaluation::{
     fit_recalibration,
 };
 use super::flight::FlightRecord;
-use super::inputs::{Batch, batch, fit_normalisation, precision_tensor};
+use super::inputs::{Batch, batch, fit_normalisation_for, precision_tensor};
 use super::loss::{Losses, losses};
-use super::model::{MODEL_FORMAT, ModelSpec, Muse, MuseConfig, MuseMode, Recalibration};
+use super::model::{
+    CovarianceBase, MODEL_FORMAT, ModelSpec, Muse, MuseConfig, MuseMode, Recalibration,
+};
 use super::param_ids::ParamIds;
 use super::predict::MuseEstimator;
 use super::window::{StreamInputs, WINDOW_FRAMES, Window, cut_window, window_starts};
@@ -505,6 +507,14 @@ pub fn load_model(
             ),
         ));
     }
+    if config.spec.covariance_base == CovarianceBase::Empirical
+        && config.normalisation.empirical_factors.is_empty()
+    {
+        return Err(file_error(
+            &dir.config(),
+            "covariance base empirical, but normalisation.empirical_factors is missing or empty",
+        ));
+    }
     let mut model = config.init(device);
     let mut store = SafetensorsStore::from_file(weights);
     let result = model
@@ -595,14 +605,12 @@ pub fn train(
         trainer.optimizer_rest = load_optimizer(trainer.optimizer_rest, &dir.optimizer("rest"))?;
         (trainer, state)
     } else {
-        let config = MuseConfig::paper(
-            spec,
-            fit_normalisation(&training, spec.inputs),
-            encoders.to_string(),
-        );
-        write_json(&dir.config(), &config)?;
         let empirical =
             EmpiricalCovariances::fit(&training).map_err(|e| file_error(&dir.empirical(), e))?;
+        let normalisation =
+            fit_normalisation_for(&training, spec.inputs, spec.covariance_base, &empirical);
+        let config = MuseConfig::paper(spec, normalisation, encoders.to_string());
+        write_json(&dir.config(), &config)?;
         write_json(&dir.empirical(), &empirical)?;
         let state = TrainingState {
             spec,
@@ -701,8 +709,9 @@ pub fn recalibrate(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::muse::inputs::fit_normalisation;
     use crate::muse::mamba::MambaConfig;
-    use crate::muse::model::{CovarianceBase, Modalities, TokenLayout};
+    use crate::muse::model::{Modalities, TokenLayout};
     use crate::muse::synthetic::mis_scaled_flight;
 
     const INPUTS: StreamInputs = StreamInputs::PRETRAINED;
@@ -926,6 +935,19 @@ mod tests {
         let message = error.to_string();
         assert!(
             message.contains("config.json") && message.contains("model format 1"),
+            "{message}"
+        );
+
+        // An empirical-base model without its factors is refused too.
+        old["format"] = MODEL_FORMAT.into();
+        old["covariance_base"] = "empirical".into();
+        write_json(&model_dir.config(), &old).expect("rewritten");
+        let Err(error) = load_model(&model_dir, &model_dir.best_weights(), &Device::flex()) else {
+            panic!("an empirical-base model without factors loaded")
+        };
+        let message = error.to_string();
+        assert!(
+            message.contains("config.json") && message.contains("empirical_factors"),
             "{message}"
         );
     }
