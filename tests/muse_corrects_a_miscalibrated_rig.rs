@@ -41,7 +41,7 @@ fn muse_removes_most_of_the_drift_of_a_miscalibrated_rig() {
         chunks.len(),
         markdown_table(&scores)
     );
-    // The paper's target; this model reaches about 0.65 (README).
+    // The paper's target; this model reaches about 0.61 (README).
     let ratio = rmse_ratio(&scores);
     assert!(
         ratio <= 0.7,
