@@ -924,28 +924,27 @@ mod tests {
         assert_eq!(config.spec.mode, MuseMode::NonZeroMean);
         assert_eq!(config.format, MODEL_FORMAT);
 
+        // Loading with `config` as config.json must fail; the message.
+        let refusal = |config: &serde_json::Value| {
+            write_json(&model_dir.config(), config).expect("rewritten");
+            match load_model(&model_dir, &model_dir.best_weights(), &Device::flex()) {
+                Ok(_) => panic!("loaded {config}"),
+                Err(error) => error.to_string(),
+            }
+        };
         // A model of the first format (no `format` key: errors in the VIO's
         // world) is refused, naming its config.
         let mut old: serde_json::Value = read_json(&model_dir.config()).expect("config");
         old.as_object_mut().expect("an object").remove("format");
-        write_json(&model_dir.config(), &old).expect("rewritten");
-        let Err(error) = load_model(&model_dir, &model_dir.best_weights(), &Device::flex()) else {
-            panic!("a format-1 model loaded")
-        };
-        let message = error.to_string();
+        let message = refusal(&old);
         assert!(
             message.contains("config.json") && message.contains("model format 1"),
             "{message}"
         );
-
         // An empirical-base model without its factors is refused too.
         old["format"] = MODEL_FORMAT.into();
         old["covariance_base"] = "empirical".into();
-        write_json(&model_dir.config(), &old).expect("rewritten");
-        let Err(error) = load_model(&model_dir, &model_dir.best_weights(), &Device::flex()) else {
-            panic!("an empirical-base model without factors loaded")
-        };
-        let message = error.to_string();
+        let message = refusal(&old);
         assert!(
             message.contains("config.json") && message.contains("empirical_factors"),
             "{message}"
