@@ -228,10 +228,7 @@ impl Normalisation {
             CovarianceBase::Empirical => self
                 .empirical_factors
                 .get(frame.min(self.empirical_factors.len().saturating_sub(1)))
-                .map_or_else(
-                    || Matrix6::identity() * BASE_VARIANCE_FLOOR.sqrt(),
-                    |factor| Matrix6::from_row_slice(factor),
-                ),
+                .map_or_else(floor_factor, |factor| Matrix6::from_row_slice(factor)),
         }
     }
 
@@ -265,10 +262,13 @@ pub const BASE_VARIANCE_FLOOR: f64 = 1e-10;
 pub(super) fn floored_cholesky(covariance: &Matrix6<f64>) -> Matrix6<f64> {
     with_eigenvalues_floored(covariance, BASE_VARIANCE_FLOOR)
         .cholesky()
-        .map_or_else(
-            || Matrix6::identity() * BASE_VARIANCE_FLOOR.sqrt(),
-            |c| c.l(),
-        )
+        .map_or_else(floor_factor, |c| c.l())
+}
+
+/// The factor of the floor's covariance, `sqrt(BASE_VARIANCE_FLOOR) I`:
+/// the base where there is no covariance to factor.
+fn floor_factor() -> Matrix6<f64> {
+    Matrix6::identity() * BASE_VARIANCE_FLOOR.sqrt()
 }
 
 /// What a model is: its switches (the sizes are the paper's).

@@ -9,9 +9,10 @@
 //! the landmarks that move with the scene and keep their depth (RANSAC
 //! over 3D-3D matches, [`super::motion`]: a landmark triangulated at only
 //! one of the two frames cannot be checked and is left out), updates
-//! against the previous keyframe's landmarks and clones the pose. With no usable features (blackout, blur, occlusion) it
-//! propagates on the IMU alone and its covariance grows; with no IMU
-//! samples (dropout) it holds the last one across the gap.
+//! against the previous keyframe's landmarks and clones the pose. With no
+//! usable features (blackout, blur, occlusion) it propagates on the IMU
+//! alone and its covariance grows; with no IMU samples (dropout) it holds
+//! the last one across the gap.
 
 use std::collections::VecDeque;
 
