@@ -32,7 +32,8 @@ use muse_estimator::muse::flight::{
 use muse_estimator::muse::model::{CovarianceBase, Modalities, ModelSpec, MuseMode, TokenLayout};
 use muse_estimator::muse::predict::{CorrectedPose, MuseEstimator, correct_flight};
 use muse_estimator::muse::train::{
-    ModelDir, TrainOptions, TrainProgress, TrainingState, read_json, recalibrate, train,
+    FlightSplit, ModelDir, TrainOptions, TrainProgress, TrainingState, read_json, recalibrate,
+    train,
 };
 use muse_estimator::muse::window::{ImageInput, ImuInput, StreamInputs, WINDOW_FRAMES};
 use muse_estimator::vio::odometry::VioParams;
@@ -186,6 +187,11 @@ pub struct TrainArgs {
     /// Dataset folder written by `muse dataset`.
     #[arg(long, value_name = "DS")]
     data: PathBuf,
+    /// A dataset of other flights (`muse dataset`, the same encoders) to
+    /// keep the best epoch on; all of --data then trains. Without it every
+    /// 5th flight of --data by name is held out for that.
+    #[arg(long, value_name = "DS")]
+    validation: Option<PathBuf>,
     /// Model folder: config.json, model.safetensors (best), last.safetensors,
     /// optimiser states, training.json, empirical.json.
     #[arg(long, value_name = "MODEL_DIR")]
@@ -242,6 +248,26 @@ pub fn run_train_command(args: &TrainArgs) -> Result<()> {
         .with_context(|| format!("reading the dataset {}", args.data.display()))?;
     let flights = read_dataset(&args.data)
         .with_context(|| format!("reading the dataset {}", args.data.display()))?;
+    let validation_flights = match &args.validation {
+        Some(path) => {
+            let validation = read_manifest(path)
+                .with_context(|| format!("reading the dataset {}", path.display()))?;
+            if validation.encoders != manifest.encoders {
+                bail!(
+                    "{}: made with the encoders {}, --data {} with {}; rebuild one with the other's",
+                    path.display(),
+                    validation.encoders,
+                    args.data.display(),
+                    manifest.encoders
+                );
+            }
+            Some(
+                read_dataset(path)
+                    .with_context(|| format!("reading the dataset {}", path.display()))?,
+            )
+        }
+        None => None,
+    };
     let spec = ModelSpec {
         mode: if args.mode == "zero-mean" {
             MuseMode::ZeroMean
@@ -297,8 +323,12 @@ pub fn run_train_command(args: &TrainArgs) -> Result<()> {
     );
     let started = std::time::Instant::now();
     let dir = ModelDir::new(&args.out);
+    let split = match &validation_flights {
+        Some(validation) => FlightSplit::separate(&flights, validation),
+        None => FlightSplit::every(&flights, options.validation_every),
+    };
     let state = train(
-        &flights,
+        &split,
         spec,
         &manifest.encoders,
         options,
@@ -343,8 +373,8 @@ pub struct RecalibrateArgs {
     /// Model folder written by `muse train`.
     #[arg(long, value_name = "MODEL_DIR")]
     model: PathBuf,
-    /// The dataset it was trained on (`muse dataset`): its validation
-    /// flights, as `training.json` names them, are used.
+    /// A dataset holding its validation flights, as `training.json` names
+    /// them: the one it was trained on, or its `--validation` dataset.
     #[arg(long, value_name = "DS")]
     data: PathBuf,
     /// Also fit the factor on the whole covariance (std scaling), not only

@@ -4,8 +4,9 @@
 //! `--resume` carries it on for a second epoch, `muse eval` scores it on
 //! the dataset, `muse recalibrate` fits its covariance recalibration on the
 //! validation flight (dropped by a further `--resume`; a dataset without
-//! that flight is refused), and a bad switch value is refused before
-//! anything is written.
+//! that flight is refused), `--validation` trains on all of one dataset
+//! and keeps the epoch best on another (refused when they share a flight),
+//! and a bad switch value is refused before anything is written.
 
 mod common;
 
@@ -167,6 +168,56 @@ fn train_writes_a_resumable_model_that_eval_scores() {
         recalibration(),
         fitted,
         "a refused recalibration leaves config.json"
+    );
+
+    // Validation flights of their own: all of --data trains, and the
+    // validation dataset is the one to recalibrate on.
+    let validation = dir.path().join("ds_b");
+    let output = muse(&[
+        "dataset",
+        "--runs",
+        runs[1].to_str().unwrap(),
+        "--out",
+        validation.to_str().unwrap(),
+    ]);
+    assert!(output.status.success(), "{}", text(&output));
+    let separate = dir.path().join("separate");
+    let train_separate = |validation: &Path| {
+        muse(&[
+            "train",
+            "--data",
+            without_validation.to_str().unwrap(),
+            "--validation",
+            validation.to_str().unwrap(),
+            "--out",
+            separate.to_str().unwrap(),
+            "--epochs",
+            "1",
+        ])
+    };
+    let output = train_separate(&validation);
+    let report = text(&output);
+    assert!(output.status.success(), "{report}");
+    assert!(
+        report.contains("on 1 flights (validation: circle_b)"),
+        "{report}"
+    );
+    let state = json(&separate.join("training.json"));
+    assert_eq!(state["training_flights"], serde_json::json!(["circle_a"]));
+    let output = muse(&[
+        "recalibrate",
+        "--model",
+        separate.to_str().unwrap(),
+        "--data",
+        validation.to_str().unwrap(),
+    ]);
+    assert!(output.status.success(), "{}", text(&output));
+    let output = train_separate(&without_validation);
+    let report = text(&output);
+    assert!(!output.status.success(), "{report}");
+    assert!(
+        report.contains("circle_a") && report.contains("both"),
+        "{report}"
     );
 
     let refused = dir.path().join("refused");

@@ -760,7 +760,7 @@ mod tests {
 
     #[test]
     fn shipped_suites_resolve_and_build() {
-        for name in ["muse_train", "muse_test"] {
+        for name in ["muse_train", "muse_val", "muse_test"] {
             let suite = shipped(name);
             assert_eq!(suite.name, name);
             assert!(!suite.description.is_empty(), "{name}: no description");
@@ -781,6 +781,7 @@ mod tests {
             }
         }
         assert!((16..=20).contains(&shipped("muse_train").runs.len()));
+        assert!((6..=8).contains(&shipped("muse_val").runs.len()));
         assert!((6..=8).contains(&shipped("muse_test").runs.len()));
     }
 
@@ -810,36 +811,40 @@ mod tests {
     }
 
     #[test]
-    fn test_suite_shares_no_seed_flight_or_fault_window_with_the_training_suite() {
-        let train = shipped("muse_train");
-        let test = shipped("muse_test");
-        assert!(!train.runs.is_empty() && !test.runs.is_empty());
-        let train_seeds: HashSet<u64> = train.runs.iter().map(|r| r.scenario.seed).collect();
-        let train_flights: HashSet<(ScenarioSource, u64)> = train
-            .runs
-            .iter()
-            .map(|r| (r.source.clone(), r.scenario.seed))
-            .collect();
-        let train_names: HashSet<&str> = train.runs.iter().map(|r| r.name.as_str()).collect();
-        for run in &test.runs {
+    fn shipped_suites_share_no_seed_run_name_or_fault_window() {
+        // Training, validation (the kept epoch and the recalibration) and
+        // the held-out test: each pair apart.
+        for (first, second) in [
+            ("muse_train", "muse_test"),
+            ("muse_train", "muse_val"),
+            ("muse_val", "muse_test"),
+        ] {
+            let (a, b) = (shipped(first), shipped(second));
+            assert!(!a.runs.is_empty() && !b.runs.is_empty());
+            let seeds: HashSet<u64> = a.runs.iter().map(|r| r.scenario.seed).collect();
+            let names: HashSet<&str> = a.runs.iter().map(|r| r.name.as_str()).collect();
+            for run in &b.runs {
+                assert!(
+                    !seeds.contains(&run.scenario.seed),
+                    "{second}/{}: seed {} is used in {first}",
+                    run.name,
+                    run.scenario.seed
+                );
+                assert!(
+                    !names.contains(run.name.as_str()),
+                    "{second}/{}: a run name of {first} too would share an output folder",
+                    run.name
+                );
+            }
+            let (a_windows, b_windows) = (windows(&a), windows(&b));
+            assert!(!b_windows.is_empty(), "{second}: no fault window");
+            let shared: Vec<_> = b_windows.intersection(&a_windows).collect();
             assert!(
-                !train_seeds.contains(&run.scenario.seed),
-                "{}: seed {} is used in training",
-                run.name,
-                run.scenario.seed
-            );
-            assert!(!train_flights.contains(&(run.source.clone(), run.scenario.seed)));
-            assert!(
-                !train_names.contains(run.name.as_str()),
-                "{}: a run name of both suites would share an output folder",
-                run.name
+                shared.is_empty(),
+                "windows in {first} and {second} (ns): {shared:?}"
             );
         }
-        let train_windows = windows(&train);
-        let test_windows = windows(&test);
-        assert!(!test_windows.is_empty());
-        let shared: Vec<_> = test_windows.intersection(&train_windows).collect();
-        assert!(shared.is_empty(), "windows in both suites (ns): {shared:?}");
+        let test = shipped("muse_test");
         let replays = test
             .runs
             .iter()

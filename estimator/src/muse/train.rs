@@ -49,11 +49,31 @@ use super::window::{StreamInputs, WINDOW_FRAMES, Window, cut_window, window_star
 /// Errors of training and of loading a model directory.
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {
-    /// Fewer than two flights: nothing to validate on.
+    /// No flight to train or to validate on.
     #[error(
-        "training needs at least two flights (one is held out for validation by flight), got {0}"
+        "no {kind} flight (validation holds out whole flights: give two flights or more, or validation flights of their own)"
     )]
-    TooFewFlights(usize),
+    NoFlights {
+        /// `training` or `validation`.
+        kind: &'static str,
+    },
+    /// A flight both to train and to validate on.
+    #[error("the flight {0} is among both the training and the validation flights")]
+    SharedFlight(String),
+    /// A resumed training given other flights than it was started with.
+    #[error(
+        "{path}: the training was started on the {kind} flights {stored:?}, not {given:?}; resume it with the same data"
+    )]
+    FlightsChanged {
+        /// The training state.
+        path: PathBuf,
+        /// `training` or `validation`.
+        kind: &'static str,
+        /// The flights the state names.
+        stored: Vec<String>,
+        /// The flights given now.
+        given: Vec<String>,
+    },
     /// No flight is long enough for one window.
     #[error("no {kind} flight has {frames} frames for one window")]
     NoWindows {
@@ -115,7 +135,9 @@ pub struct TrainOptions {
     pub weight_decay: f32,
     /// Largest gradient norm per parameter tensor before clipping.
     pub gradient_clip_norm: f32,
-    /// Every `validation_every`-th flight (by name order) is held out.
+    /// Every `validation_every`-th flight (by name order) is held out
+    /// ([`FlightSplit::every`]) when no validation flights of their own are
+    /// given.
     pub validation_every: usize,
     /// Seeds the weights and the batch order.
     pub seed: u64,
@@ -204,12 +226,44 @@ pub enum TrainProgress {
     },
 }
 
-/// Flights split by name: every `every`-th (1-based) is held out.
-pub fn split_flights(
-    flights: &[FlightRecord],
-    every: usize,
-) -> (Vec<&FlightRecord>, Vec<&FlightRecord>) {
-    split_by_name(flights, |f| &f.name, every)
+/// Flights to train on and flights to validate on (the kept epoch's
+/// choice), apart by flight, each sorted by name.
+#[derive(Debug, Clone)]
+pub struct FlightSplit<'a> {
+    /// Trained on.
+    pub training: Vec<&'a FlightRecord>,
+    /// Validated on.
+    pub validation: Vec<&'a FlightRecord>,
+}
+
+impl<'a> FlightSplit<'a> {
+    /// `flights` split by name: every `every`-th (1-based) is held out
+    /// ([`split_by_name`]).
+    pub fn every(flights: &'a [FlightRecord], every: usize) -> Self {
+        let (training, validation) = split_by_name(flights, |f| &f.name, every);
+        Self {
+            training,
+            validation,
+        }
+    }
+
+    /// All of `training` trained on, all of `validation` (other flights,
+    /// such as a validation suite's) validated on.
+    pub fn separate(training: &'a [FlightRecord], validation: &'a [FlightRecord]) -> Self {
+        let sorted = |flights: &'a [FlightRecord]| {
+            let mut sorted: Vec<&FlightRecord> = flights.iter().collect();
+            sorted.sort_by(|a, b| a.name.cmp(&b.name));
+            sorted
+        };
+        Self {
+            training: sorted(training),
+            validation: sorted(validation),
+        }
+    }
+}
+
+fn flight_names(flights: &[&FlightRecord]) -> Vec<String> {
+    flights.iter().map(|f| f.name.clone()).collect()
 }
 
 /// `items` sorted by `name` and split: every `every`-th (1-based, at least
@@ -538,7 +592,7 @@ pub fn load_model(
 /// to `options.epochs` epochs in all, which may extend it); returns the
 /// final state.
 pub fn train(
-    flights: &[FlightRecord],
+    flights: &FlightSplit<'_>,
     spec: ModelSpec,
     encoders: &str,
     options: TrainOptions,
@@ -546,26 +600,56 @@ pub fn train(
     resume: bool,
     progress: &mut dyn FnMut(TrainProgress),
 ) -> Result<TrainingState, TrainError> {
-    if flights.len() < 2 {
-        return Err(TrainError::TooFewFlights(flights.len()));
+    let FlightSplit {
+        training: training_flights,
+        validation: validation_flights,
+    } = flights;
+    for (kind, flights) in [
+        ("training", training_flights),
+        ("validation", validation_flights),
+    ] {
+        if flights.is_empty() {
+            return Err(TrainError::NoFlights { kind });
+        }
     }
-    let (training_flights, validation_flights) = split_flights(flights, options.validation_every);
+    if let Some(shared) = training_flights
+        .iter()
+        .find(|t| validation_flights.iter().any(|v| v.name == t.name))
+    {
+        return Err(TrainError::SharedFlight(shared.name.clone()));
+    }
     let stored: Option<TrainingState> = if resume && dir.state().exists() {
         Some(read_json(&dir.state())?)
     } else {
         None
     };
+    if let Some(state) = &stored {
+        for (kind, stored, flights) in [
+            ("training", &state.training_flights, training_flights),
+            ("validation", &state.validation_flights, validation_flights),
+        ] {
+            let given = flight_names(flights);
+            if &given != stored {
+                return Err(TrainError::FlightsChanged {
+                    path: dir.state(),
+                    kind,
+                    stored: stored.clone(),
+                    given,
+                });
+            }
+        }
+    }
     let inputs = stored
         .as_ref()
         .map_or(spec.inputs, |state| state.spec.inputs);
     let training = windows_of(
-        &training_flights,
+        training_flights,
         WINDOW_FRAMES,
         options.window_stride,
         inputs,
     );
     let validation = windows_of(
-        &validation_flights,
+        validation_flights,
         WINDOW_FRAMES,
         options.window_stride,
         inputs,
@@ -615,8 +699,8 @@ pub fn train(
         let state = TrainingState {
             spec,
             options: options.clone(),
-            training_flights: training_flights.iter().map(|f| f.name.clone()).collect(),
-            validation_flights: validation_flights.iter().map(|f| f.name.clone()).collect(),
+            training_flights: flight_names(training_flights),
+            validation_flights: flight_names(validation_flights),
             history: Vec::new(),
             best_validation_loss: f64::INFINITY,
         };
@@ -843,8 +927,9 @@ mod tests {
             validation_every: 2,
             ..TrainOptions::default()
         };
+        let split = FlightSplit::every(&flights, options.validation_every);
         let first = train(
-            &flights,
+            &split,
             spec,
             "test",
             options.clone(),
@@ -855,6 +940,22 @@ mod tests {
         .expect("first epoch");
         assert_eq!(first.training_flights, vec!["a".to_string()]);
         assert_eq!(first.validation_flights, vec!["b".to_string()]);
+        // Resumed on other flights, it is refused, naming its state file.
+        let other = [mis_scaled_flight("c", 130, 0.03, 0.002, 3)];
+        let changed = train(
+            &FlightSplit::separate(&flights, &other),
+            spec,
+            "test",
+            options.clone(),
+            &model_dir,
+            true,
+            &mut |_| {},
+        );
+        assert!(
+            matches!(&changed, Err(TrainError::FlightsChanged { path, kind: "training", .. })
+                if path.ends_with("training.json")),
+            "{changed:?}"
+        );
         for path in [
             model_dir.config(),
             model_dir.best_weights(),
@@ -865,7 +966,7 @@ mod tests {
             assert!(path.exists(), "{} missing", path.display());
         }
         let resumed = train(
-            &flights,
+            &split,
             spec,
             "test",
             TrainOptions {
@@ -886,7 +987,7 @@ mod tests {
         // weights: the resumed epoch is the one a straight run trains.
         let straight_dir = ModelDir::new(dir.path().join("straight"));
         let straight = train(
-            &flights,
+            &split,
             spec,
             "test",
             TrainOptions {
@@ -952,7 +1053,7 @@ mod tests {
     }
 
     #[test]
-    fn one_flight_is_refused_before_anything_is_written() {
+    fn unusable_flight_splits_are_refused_before_anything_is_written() {
         let dir = tempfile::tempdir().expect("temporary folder");
         let model_dir = ModelDir::new(dir.path().join("model"));
         let spec = ModelSpec {
@@ -962,16 +1063,34 @@ mod tests {
             inputs: INPUTS,
             covariance_base: CovarianceBase::Free,
         };
-        let error = train(
-            &[mis_scaled_flight("only", 130, 0.0, 0.001, 1)],
-            spec,
-            "test",
-            TrainOptions::default(),
-            &model_dir,
-            false,
-            &mut |_| {},
-        );
-        assert!(matches!(error, Err(TrainError::TooFewFlights(1))));
-        assert!(!model_dir.path().exists());
+        let only = [mis_scaled_flight("only", 130, 0.0, 0.001, 1)];
+        let other = [mis_scaled_flight("other", 130, 0.0, 0.001, 2)];
+        let refusal = |split: &FlightSplit<'_>| {
+            let error = train(
+                split,
+                spec,
+                "test",
+                TrainOptions::default(),
+                &model_dir,
+                false,
+                &mut |_| {},
+            );
+            assert!(!model_dir.path().exists());
+            error.err().map(|e| e.to_string())
+        };
+        // One flight split by name: it validates, nothing trains.
+        assert!(matches!(
+            refusal(&FlightSplit::every(&only, 5)),
+            Some(message) if message.contains("no training flight")
+        ));
+        assert!(matches!(
+            refusal(&FlightSplit::separate(&only, &[])),
+            Some(message) if message.contains("no validation flight")
+        ));
+        let shared = [only[0].clone(), other[0].clone()];
+        assert!(matches!(
+            refusal(&FlightSplit::separate(&shared, &only)),
+            Some(message) if message.contains("only") && message.contains("both")
+        ));
     }
 }
