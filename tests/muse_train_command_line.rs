@@ -219,6 +219,18 @@ fn train_writes_a_resumable_model_that_eval_scores() {
         report.contains("circle_a") && report.contains("both"),
         "{report}"
     );
+    // A validation dataset of other encoders' features is refused, naming it.
+    let manifest_path = validation.join("manifest.json");
+    let mut manifest = json(&manifest_path);
+    manifest["encoders"] = "other encoders".into();
+    std::fs::write(&manifest_path, manifest.to_string()).unwrap();
+    let output = train_separate(&validation);
+    let report = text(&output);
+    assert!(!output.status.success(), "{report}");
+    assert!(
+        report.contains("ds_b") && report.contains("other encoders"),
+        "{report}"
+    );
 
     let refused = dir.path().join("refused");
     let output = muse(&[
