@@ -220,7 +220,7 @@ pub struct TrainArgs {
     /// (empirical).
     #[arg(long, default_value = "free", value_parser = ["free", "filter", "empirical"])]
     covariance_base: String,
-    /// Passes over the training windows [default: 2]; with --resume, the
+    /// Passes over the training windows [default: 8]; with --resume, the
     /// total to continue to [default: the resumed training's own].
     #[arg(long)]
     epochs: Option<usize>,

@@ -1,6 +1,7 @@
 //! The shipped MUSE models (`models/muse-default`, non-zero-mean, and
 //! `models/muse-zero-mean`, both trained on
-//! `scenarios/suites/muse_train.toml`) on the held-out flights of
+//! `scenarios/suites/muse_train.toml`, the first validated on
+//! `scenarios/suites/muse_val.toml`) on the held-out flights of
 //! `scenarios/suites/muse_test.toml` (seeds and fault windows never used in
 //! training): flown, rendered and run through the toy VIO here, then scored
 //! on 100-frame chunks every 50 frames against the baselines.

@@ -154,12 +154,13 @@ impl Default for TrainOptions {
     /// with 3e-4 / 1e-3 for 4 epochs fitted the training flights' drift
     /// (validation loss 49-112) and corrected held-out flights the wrong
     /// way (RMSE 1.1-1.5x the raw VIO's). The rest's rate is a third of
-    /// that run's; neither was tuned further (an epoch is about 3.5 minutes
-    /// here). Two epochs: with these rates the validation loss was lowest
-    /// after the first (17.1, then 66.0), and the best epoch is kept.
+    /// that run's; neither was tuned further. Eight epochs, the best kept:
+    /// on the validation suite (`scenarios/suites/muse_val.toml`) the
+    /// shipped model's validation loss fell to its lowest after the fourth
+    /// (21.61, 20.87, 20.32, 19.05) and stayed above it after.
     fn default() -> Self {
         Self {
-            epochs: 2,
+            epochs: 8,
             batch_size: 32,
             window_stride: 10,
             learning_rate_mean: 1e-5,
