@@ -587,11 +587,12 @@ pub fn load_model(
     Ok((model, config))
 }
 
-/// Trains a model on `flights` (whose encoder features came from the
-/// encoders named `encoders`) into `dir`, or continues the training found
+/// Trains a model on `flights.training`, keeping the epoch best on
+/// `flights.validation` (flights whose encoder features came from the
+/// encoders named `encoders`), into `dir`, or continues the training found
 /// there when `resume` is set (with the spec and options stored there, up
-/// to `options.epochs` epochs in all, which may extend it); returns the
-/// final state.
+/// to `options.epochs` epochs in all, which may extend it, and the same
+/// flights); returns the final state.
 pub fn train(
     flights: &FlightSplit<'_>,
     spec: ModelSpec,
