@@ -788,7 +788,7 @@ mod tests {
     #[test]
     fn miscalibrated_suites_fly_the_shipped_suites_on_one_rig() {
         let mut calibrations = Vec::new();
-        for name in ["muse_train", "muse_test"] {
+        for name in ["muse_train", "muse_val", "muse_test"] {
             let base = shipped(name);
             let rig = shipped(&format!("{name}_miscalibrated"));
             assert_eq!(rig.runs.len(), base.runs.len(), "{name}");
