@@ -19,7 +19,7 @@ use muse_estimator::formats::tum::write_tum;
 use muse_estimator::metrics::uncertainty::{CHUNK_STRIDE, ENCE_BINS};
 use muse_estimator::muse::compute::ComputeDevice;
 use muse_estimator::muse::dataset::{
-    FlightEntry, MANIFEST_FILE, read_dataset, read_manifest, write_dataset,
+    FlightEntry, MANIFEST_FILE, Manifest, read_dataset, read_manifest, write_dataset,
 };
 use muse_estimator::muse::encoders::FeatureEncoders;
 use muse_estimator::muse::evaluation::{
@@ -243,15 +243,19 @@ pub struct TrainArgs {
     device: ComputeDevice,
 }
 
+/// A dataset's manifest and flights.
+fn read_manifest_and_flights(dir: &Path) -> Result<(Manifest, Vec<FlightRecord>)> {
+    let reading = || format!("reading the dataset {}", dir.display());
+    let manifest = read_manifest(dir).with_context(reading)?;
+    let flights = read_dataset(dir).with_context(reading)?;
+    Ok((manifest, flights))
+}
+
 pub fn run_train_command(args: &TrainArgs) -> Result<()> {
-    let manifest = read_manifest(&args.data)
-        .with_context(|| format!("reading the dataset {}", args.data.display()))?;
-    let flights = read_dataset(&args.data)
-        .with_context(|| format!("reading the dataset {}", args.data.display()))?;
+    let (manifest, flights) = read_manifest_and_flights(&args.data)?;
     let validation_flights = match &args.validation {
         Some(path) => {
-            let validation = read_manifest(path)
-                .with_context(|| format!("reading the dataset {}", path.display()))?;
+            let (validation, flights) = read_manifest_and_flights(path)?;
             if validation.encoders != manifest.encoders {
                 bail!(
                     "{}: made with the encoders {}, --data {} with {}; rebuild one with the other's",
@@ -261,10 +265,7 @@ pub fn run_train_command(args: &TrainArgs) -> Result<()> {
                     manifest.encoders
                 );
             }
-            Some(
-                read_dataset(path)
-                    .with_context(|| format!("reading the dataset {}", path.display()))?,
-            )
+            Some(flights)
         }
         None => None,
     };
@@ -461,9 +462,7 @@ fn eval_flights(args: &EvalArgs) -> Result<(Vec<FlightRecord>, String)> {
                 args.dataset.display()
             );
         }
-        let reading = || format!("reading the dataset {}", args.dataset.display());
-        let manifest = read_manifest(&args.dataset).with_context(reading)?;
-        let flights = read_dataset(&args.dataset).with_context(reading)?;
+        let (manifest, flights) = read_manifest_and_flights(&args.dataset)?;
         return Ok((flights, manifest.encoders));
     }
     let params = load_params(args.params.as_deref())?;

@@ -251,20 +251,21 @@ impl<'a> FlightSplit<'a> {
     /// All of `training` trained on, all of `validation` (other flights,
     /// such as a validation suite's) validated on.
     pub fn separate(training: &'a [FlightRecord], validation: &'a [FlightRecord]) -> Self {
-        let sorted = |flights: &'a [FlightRecord]| {
-            let mut sorted: Vec<&FlightRecord> = flights.iter().collect();
-            sorted.sort_by(|a, b| a.name.cmp(&b.name));
-            sorted
-        };
         Self {
-            training: sorted(training),
-            validation: sorted(validation),
+            training: sorted_by_name(training, |f| &f.name),
+            validation: sorted_by_name(validation, |f| &f.name),
         }
     }
 }
 
 fn flight_names(flights: &[&FlightRecord]) -> Vec<String> {
     flights.iter().map(|f| f.name.clone()).collect()
+}
+
+fn sorted_by_name<T>(items: &[T], name: impl Fn(&T) -> &str) -> Vec<&T> {
+    let mut sorted: Vec<&T> = items.iter().collect();
+    sorted.sort_by(|a, b| name(a).cmp(name(b)));
+    sorted
 }
 
 /// `items` sorted by `name` and split: every `every`-th (1-based, at least
@@ -274,8 +275,7 @@ pub fn split_by_name<T>(
     name: impl Fn(&T) -> &str,
     every: usize,
 ) -> (Vec<&T>, Vec<&T>) {
-    let mut sorted: Vec<&T> = items.iter().collect();
-    sorted.sort_by(|a, b| name(a).cmp(name(b)));
+    let sorted = sorted_by_name(items, name);
     let every = every.max(2);
     let mut training = Vec::new();
     let mut validation = Vec::new();
