@@ -7,7 +7,7 @@ use anyhow::{Context, Result};
 
 use burn::tensor::Device;
 use muse_estimator::data::GrayImage;
-use muse_estimator::muse::compute::ComputeDevice;
+use muse_estimator::muse::compute::{ComputeDevice, seeded};
 use muse_estimator::muse::encoders::FeatureEncoders;
 use muse_estimator::muse::encoders::inertial::{INERTIAL_WINDOW_SAMPLES, ImuWindow};
 use muse_estimator::muse::encoders::keypoint::Thumbnail;
@@ -229,7 +229,7 @@ pub fn bench_train_step(batch: usize, steps: usize, device: ComputeDevice) -> Re
 pub fn bench_inference(repeats: usize, window_device: ComputeDevice) -> Result<()> {
     let (windows, config) = synthetic_windows(1);
     let device = window_device.device()?;
-    let model = config.init(&device);
+    let model = seeded(&device, 0, |device| config.init(device));
     let one_thread = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
         .build()
@@ -256,7 +256,7 @@ pub fn bench_inference(repeats: usize, window_device: ComputeDevice) -> Result<(
     let flight = mis_scaled_flight("bench", WINDOW_FRAMES, 0.05, 0.002, 2);
     let mut interleaved = config;
     interleaved.spec.layout = TokenLayout::Interleaved;
-    let model = interleaved.init(&Device::flex());
+    let model = seeded(&Device::flex(), 0, |device| interleaved.init(device));
     let mut stream = MuseStream::new(&model, &interleaved)?;
     let mut update_s = Vec::new();
     for _ in 0..repeats.max(1).div_ceil(10) {

@@ -9,6 +9,7 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 
+use muse_estimator::muse::compute::seeded;
 use muse_estimator::muse::encoders::inertial::{
     InertialEncoder, VelocitySample, mean_velocity_error,
 };
@@ -157,13 +158,12 @@ where
     let training = gather(&training_runs);
     let validation = gather(&validation_runs);
     let device = burn::tensor::Device::flex().autodiff();
-    device.seed(options.seed);
     let bar = bar(&format!(
         "pretrain {task} epoch {{msg}} [{{bar:40}}] {{pos}}/{{len}} batches, eta {{eta}}"
     ))?;
     let started = std::time::Instant::now();
     let (model, history) = fit(
-        new(&device),
+        seeded(&device, options.seed, new),
         &training,
         &validation,
         options,

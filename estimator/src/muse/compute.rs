@@ -9,8 +9,10 @@
 
 use std::fmt;
 use std::str::FromStr;
+use std::sync::{Mutex, PoisonError};
 
-use burn::tensor::Device;
+use burn::module::{Module, ModuleVisitor, Param};
+use burn::tensor::{Device, Tensor};
 
 /// The compute device of training and inference.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -92,9 +94,69 @@ fn wgpu_device() -> Result<Device, ComputeError> {
     Err(ComputeError::NotBuilt)
 }
 
+/// The module `init` builds on `device`, its random numbers from burn's
+/// generator seeded by `seed`, under one lock for the whole process.
+/// burn keeps one generator a backend for every thread, and draws most
+/// parameters lazily, on their first use: two draws at once (two
+/// trainings side by side, a model loaded while another is initialised)
+/// take each other's numbers, and an initialisation no longer follows from
+/// its seed. So every parameter of the module is drawn here, before the
+/// lock is let go, and every draw from burn's generator in this workspace
+/// goes through here.
+pub fn seeded<M: Module>(device: &Device, seed: u64, init: impl FnOnce(&Device) -> M) -> M {
+    static GENERATOR: Mutex<()> = Mutex::new(());
+    let _held = GENERATOR.lock().unwrap_or_else(PoisonError::into_inner);
+    device.seed(seed);
+    let module = init(device);
+    module.visit(&mut DrawNow);
+    module
+}
+
+/// Draws each lazily initialised float parameter it visits.
+struct DrawNow;
+
+impl ModuleVisitor for DrawNow {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        param.val();
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use burn::nn::LinearConfig;
+    use burn::tensor::Distribution;
+
+    /// A layer's weights (drawn on first use), as a model's are.
+    fn weights(device: &Device) -> Vec<f32> {
+        seeded(device, 1, |device| LinearConfig::new(16, 32).init(device))
+            .weight
+            .val()
+            .into_data()
+            .try_to_vec::<f32>()
+            .expect("f32")
+    }
+
+    #[test]
+    fn a_seeded_layer_is_its_seeds_while_another_thread_draws() {
+        let device = Device::flex();
+        let alone = weights(&device);
+        let start = std::sync::Barrier::new(2);
+        std::thread::scope(|scope| {
+            scope.spawn(|| {
+                start.wait();
+                for _ in 0..2000 {
+                    seeded(&device, 2, |device| {
+                        Tensor::<1>::random([64], Distribution::Default, device)
+                    });
+                }
+            });
+            start.wait();
+            for _ in 0..2000 {
+                assert_eq!(weights(&device), alone);
+            }
+        });
+    }
 
     #[test]
     fn device_names_parse_and_print_back() {

@@ -101,6 +101,7 @@ pub fn losses(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::muse::compute::seeded;
     use burn::tensor::{Device, Distribution, TensorData};
 
     fn scalar(t: Tensor<1>) -> f32 {
@@ -110,7 +111,9 @@ mod tests {
     #[test]
     fn geodesic_loss_is_zero_without_correction_and_negative_for_the_right_one() {
         let device = Device::flex();
-        let target = Tensor::<3>::random([2, 10, 6], Distribution::Normal(0.0, 1.0), &device);
+        let target = seeded(&device, 1, |device| {
+            Tensor::<3>::random([2, 10, 6], Distribution::Normal(0.0, 1.0), device)
+        });
         let precision = Tensor::<2>::from_data(
             TensorData::new(
                 nalgebra::Matrix6::<f32>::identity().as_slice().to_vec(),
@@ -131,7 +134,9 @@ mod tests {
     #[test]
     fn nll_does_not_move_the_mean() {
         let device = Device::flex().autodiff();
-        let target = Tensor::<3>::random([1, 5, 6], Distribution::Normal(0.0, 1.0), &device);
+        let target = seeded(&device, 2, |device| {
+            Tensor::<3>::random([1, 5, 6], Distribution::Normal(0.0, 1.0), device)
+        });
         let mean = Tensor::<3>::zeros([1, 5, 6], &device).require_grad();
         let ldl = Tensor::<3>::zeros([1, 5, 21], &device).require_grad();
         let precision = Tensor::<2>::from_data(

@@ -196,6 +196,7 @@ impl Mamba {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::muse::compute::seeded;
     use burn::tensor::TensorData;
     use burn::tensor::activation::softplus;
 
@@ -206,14 +207,16 @@ mod tests {
     #[test]
     fn stack_is_causal_in_time() {
         let device = Device::flex();
-        device.seed(7);
-        let mamba = MambaConfig::paper(16).init(&device);
         let (batch, length, width) = (2, 12, 16);
-        let x = Tensor::<3>::random(
-            [batch, length, width],
-            Distribution::Normal(0.0, 1.0),
-            &device,
-        );
+        let (mamba, x) = seeded(&device, 7, |device| {
+            let mamba = MambaConfig::paper(16).init(device);
+            let x = Tensor::<3>::random(
+                [batch, length, width],
+                Distribution::Normal(0.0, 1.0),
+                device,
+            );
+            (mamba, x)
+        });
         let k = 5;
         let bump = Tensor::<3>::zeros([batch, length, width], &device).slice_assign(
             s![.., k..k + 1, ..],
@@ -236,9 +239,8 @@ mod tests {
     #[test]
     fn initialisation_follows_mamba() {
         let device = Device::flex();
-        device.seed(3);
         let config = MambaConfig::paper(32);
-        let mamba = config.init(&device);
+        let mamba = seeded(&device, 3, |device| config.init(device));
         let block = &mamba.blocks[0];
         let a_log = block
             .a_log

@@ -109,22 +109,28 @@ impl ParamIds {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::muse::compute::seeded;
     use burn::nn::LinearConfig;
     use burn::tensor::Device;
 
     #[test]
     fn restored_ids_are_the_saved_ones_path_by_path() {
         let device = Device::flex();
-        let saved = LinearConfig::new(3, 2).init(&device);
+        let init = |bias: bool| {
+            seeded(&device, 0, |device| {
+                LinearConfig::new(3, 2).with_bias(bias).init(device)
+            })
+        };
+        let saved = init(true);
         let ids = ParamIds::of(&saved);
         assert_eq!(ids.0.len(), 2, "weight and bias: {ids:?}");
-        let fresh = LinearConfig::new(3, 2).init(&device);
+        let fresh = init(true);
         assert_ne!(ParamIds::of(&fresh), ids, "a new module draws new ids");
         let (restored, unmatched) = ids.restore(fresh);
         assert!(unmatched.is_empty(), "{unmatched:?}");
         assert_eq!(ParamIds::of(&restored), ids);
 
-        let wider = LinearConfig::new(3, 2).with_bias(false).init(&device);
+        let wider = init(false);
         let (_, unmatched) = ParamIds::default().restore(wider);
         assert_eq!(unmatched, vec!["weight".to_string()]);
     }

@@ -200,6 +200,7 @@ pub(crate) fn untrained_estimator(
     windows: &[Window],
     base: super::model::CovarianceBase,
 ) -> MuseEstimator {
+    use super::compute::seeded;
     use super::model::{Modalities, ModelSpec, MuseMode, TokenLayout};
     use super::window::StreamInputs;
     let inputs = StreamInputs::PRETRAINED;
@@ -214,7 +215,8 @@ pub(crate) fn untrained_estimator(
         super::evaluation::EmpiricalCovariances::fit(windows).expect("windows of one length");
     let normalisation = super::inputs::fit_normalisation_for(windows, inputs, base, &empirical);
     let config = MuseConfig::paper(spec, normalisation, "test".into());
-    MuseEstimator::new(config.init(&Device::flex()), config)
+    let model = seeded(&Device::flex(), 0, |device| config.init(device));
+    MuseEstimator::new(model, config)
 }
 
 #[cfg(test)]

@@ -605,6 +605,7 @@ mod tests {
             fit_normalisation_for(windows, INPUTS, CovarianceBase::Empirical, &empirical);
         MuseConfig::paper(spec, normalisation, "test".into())
     }
+    use crate::muse::compute::seeded;
     use burn::tensor::Device;
 
     #[test]
@@ -622,16 +623,17 @@ mod tests {
         config.imu_dim = 24;
         config.odometry_dim = 24;
         let device = Device::flex();
-        device.seed(9);
-        let mut model = config.init(&device);
+        let mut model = seeded(&device, 9, |device| config.init(device));
         // Random final layers, so that the check is not of zeros.
         let random = |input: usize, output: usize| {
-            burn::nn::LinearConfig::new(input, output)
-                .with_initializer(Initializer::Normal {
-                    mean: 0.0,
-                    std: 0.3,
-                })
-                .init(&device)
+            seeded(&device, (input * output) as u64, |device| {
+                burn::nn::LinearConfig::new(input, output)
+                    .with_initializer(Initializer::Normal {
+                        mean: 0.0,
+                        std: 0.3,
+                    })
+                    .init(device)
+            })
         };
         model.covariance_head.output = random(32, LDL_DIM);
         if let Some(head) = model.mean_head.as_mut() {
@@ -736,7 +738,7 @@ mod tests {
         let flight = mis_scaled_flight("stream", 20, 0.05, 0.002, 3);
         let window = cut_window(&flight, 0, 10, INPUTS);
         let config = config(MuseMode::ZeroMean, TokenLayout::Concatenated, &window);
-        let model = config.init(&Device::flex());
+        let model = seeded(&Device::flex(), 0, |device| config.init(device));
         assert_eq!(
             MuseStream::new(&model, &config).err(),
             Some(StreamError::NeedsInterleavedLayout)

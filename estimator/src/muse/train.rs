@@ -31,7 +31,7 @@ use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::compute::{ComputeDevice, ComputeError};
+use super::compute::{ComputeDevice, ComputeError, seeded};
 use super::evaluation::{
     EmpiricalCovariances, FittedRecalibration, RecalibrationFit, evaluation_chunks,
     fit_recalibration,
@@ -329,8 +329,7 @@ impl Trainer {
     /// A fresh model for `config`, seeded by `options.seed`, on `device`
     /// (an autodiff device).
     pub fn new(config: MuseConfig, options: TrainOptions, device: &Device) -> Self {
-        device.seed(options.seed);
-        let model = config.init(device);
+        let model = seeded(device, options.seed, |device| config.init(device));
         Self::with_model(model, config, options, device)
     }
 
@@ -570,7 +569,9 @@ pub fn load_model(
             "covariance base empirical, but normalisation.empirical_factors is missing or empty",
         ));
     }
-    let mut model = config.init(device);
+    // Its random weights are replaced; drawn under the lock, so that they
+    // take no numbers from an initialisation beside this load.
+    let mut model = seeded(device, 0, |device| config.init(device));
     let mut store = SafetensorsStore::from_file(weights);
     let result = model
         .load_from(&mut store)

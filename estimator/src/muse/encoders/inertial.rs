@@ -199,6 +199,7 @@ pub fn mean_velocity_error(fitted: &[VelocitySample], evaluated: &[VelocitySampl
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::muse::compute::seeded;
     use crate::muse::encoders::pretrain::fit_briefly;
     use rand::{RngExt, SeedableRng};
 
@@ -237,8 +238,7 @@ mod tests {
     #[test]
     fn features_are_one_row_per_window_and_deterministic() {
         let device = Device::flex();
-        device.seed(6);
-        let encoder = InertialEncoder::new(&device);
+        let encoder = seeded(&device, 6, InertialEncoder::new);
         let windows: Vec<ImuWindow> = ramps(3, 9).into_iter().map(|s| s.0).collect();
         let first = encoder.features(&windows, &device);
         let one = encoder.features(&windows[1..2], &device);

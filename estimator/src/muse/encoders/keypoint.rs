@@ -316,6 +316,7 @@ pub fn prior_cross_entropy(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::muse::compute::seeded;
     use crate::muse::encoders::pretrain::fit_briefly;
 
     fn image(width: u32, height: u32, pixel: impl Fn(u32, u32) -> u8) -> GrayImage {
@@ -456,8 +457,7 @@ mod tests {
     #[test]
     fn stereo_features_are_per_eye_means_then_maxima() {
         let device = Device::flex();
-        device.seed(5);
-        let encoder = KeypointEncoder::new(&device);
+        let encoder = seeded(&device, 5, KeypointEncoder::new);
         let dark = Thumbnail(vec![0.1; THUMBNAIL_WIDTH * THUMBNAIL_HEIGHT]);
         let textured = Thumbnail(
             (0..THUMBNAIL_WIDTH * THUMBNAIL_HEIGHT)
@@ -484,8 +484,7 @@ mod tests {
     #[test]
     fn stereo_features_are_the_burn_encoders_means_and_maxima() {
         let device = Device::flex();
-        device.seed(11);
-        let encoder = KeypointEncoder::new(&device);
+        let encoder = seeded(&device, 11, KeypointEncoder::new);
         let thumbnails: Vec<Thumbnail> = (0..4)
             .map(|seed| {
                 Thumbnail(

@@ -24,6 +24,7 @@ use burn::module::Module;
 use burn::store::{ModuleSnapshot, SafetensorsStore};
 use burn::tensor::Device;
 
+use super::compute::seeded;
 use inertial::InertialEncoder;
 use keypoint::KeypointEncoder;
 
@@ -110,17 +111,13 @@ impl FeatureEncoders {
 
     fn from_bytes(keypoint: &[u8], inertial: &[u8], origin: &Path) -> Result<Self, EncoderError> {
         let device = Device::flex();
+        // Their random weights are replaced by the loaded ones.
+        let (fresh_keypoint, fresh_inertial) = seeded(&device, 0, |device| {
+            (KeypointEncoder::new(device), InertialEncoder::new(device))
+        });
         Ok(Self {
-            keypoint: load_weights(
-                KeypointEncoder::new(&device),
-                keypoint,
-                &origin.join(KEYPOINT_WEIGHTS),
-            )?,
-            inertial: load_weights(
-                InertialEncoder::new(&device),
-                inertial,
-                &origin.join(INERTIAL_WEIGHTS),
-            )?,
+            keypoint: load_weights(fresh_keypoint, keypoint, &origin.join(KEYPOINT_WEIGHTS))?,
+            inertial: load_weights(fresh_inertial, inertial, &origin.join(INERTIAL_WEIGHTS))?,
             identity: format!("fnv1a64:{:016x}", fingerprint(&[keypoint, inertial])),
             device,
         })

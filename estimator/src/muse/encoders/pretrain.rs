@@ -175,7 +175,6 @@ pub(crate) fn fit_briefly<M: Module + Clone, S>(
     loss: impl Fn(&M, &[&S], &Device) -> Tensor<1>,
 ) -> (f64, Vec<PretrainEpoch>) {
     let device = Device::flex().autodiff();
-    device.seed(seed);
     let options = PretrainOptions {
         epochs: 8,
         batch_size: 16,
@@ -183,7 +182,7 @@ pub(crate) fn fit_briefly<M: Module + Clone, S>(
         seed,
     };
     let (model, history) = fit(
-        new(&device),
+        crate::muse::compute::seeded(&device, seed, new),
         training,
         validation,
         &options,
