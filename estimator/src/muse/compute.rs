@@ -121,6 +121,22 @@ impl ModuleVisitor for DrawNow {
     }
 }
 
+/// Test support: every float parameter value of `module`, in the order
+/// its fields are visited.
+#[cfg(test)]
+pub(crate) fn parameter_values<M: Module>(module: &M) -> Vec<f32> {
+    struct Values(Vec<f32>);
+    impl ModuleVisitor for Values {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            let values = param.val().into_data().try_to_vec::<f32>();
+            self.0.extend(values.expect("f32 parameters"));
+        }
+    }
+    let mut values = Values(Vec::new());
+    module.visit(&mut values);
+    values.0
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
