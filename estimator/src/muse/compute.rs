@@ -121,10 +121,16 @@ impl ModuleVisitor for DrawNow {
     }
 }
 
-/// Test support: every float parameter value of `module`, in the order
-/// its fields are visited.
+/// Test support: asserts that `seeded` draws `init`'s weights as its
+/// first use (`use_once`) drew them before `seeded` existed. burn draws a
+/// layer's weights on first use, in the forward pass's order, and `seeded`
+/// in the fields' order: the two must agree for a seed to give the weights
+/// that trained the shipped models and encoders.
 #[cfg(test)]
-pub(crate) fn parameter_values<M: Module>(module: &M) -> Vec<f32> {
+pub(crate) fn assert_drawn_as_at_first_use<M: Module>(
+    init: impl Fn(&Device) -> M,
+    use_once: impl Fn(&M, &Device),
+) {
     struct Values(Vec<f32>);
     impl ModuleVisitor for Values {
         fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
@@ -132,9 +138,19 @@ pub(crate) fn parameter_values<M: Module>(module: &M) -> Vec<f32> {
             self.0.extend(values.expect("f32 parameters"));
         }
     }
-    let mut values = Values(Vec::new());
-    module.visit(&mut values);
-    values.0
+    let values = |module: M| {
+        let mut values = Values(Vec::new());
+        module.visit(&mut values);
+        values.0
+    };
+    let device = Device::flex().autodiff();
+    let at_first_use = seeded(&device, 3, |device| {
+        let module = init(device);
+        use_once(&module, device);
+        module
+    });
+    let drawn = seeded(&device, 3, &init);
+    assert_eq!(values(at_first_use), values(drawn));
 }
 
 #[cfg(test)]

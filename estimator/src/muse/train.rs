@@ -796,7 +796,7 @@ pub fn recalibrate(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::muse::compute::parameter_values;
+    use crate::muse::compute::assert_drawn_as_at_first_use;
     use crate::muse::inputs::fit_normalisation;
     use crate::muse::mamba::MambaConfig;
     use crate::muse::model::{Modalities, TokenLayout};
@@ -825,10 +825,6 @@ mod tests {
         config
     }
 
-    /// burn draws a layer's weights on first use, so models trained before
-    /// `seeded` drew them in the forward pass's order; `seeded` draws them
-    /// in the fields' order, which must be the same for a seed to give the
-    /// shipped models' initial weights.
     #[test]
     fn initial_weights_are_the_ones_a_first_forward_pass_draws() {
         let flight = mis_scaled_flight("tiny", 130, 0.05, 0.002, 1);
@@ -838,22 +834,14 @@ mod tests {
             fit_normalisation(&windows, INPUTS),
             "test".into(),
         );
-        let device = Device::flex().autodiff();
         let refs: Vec<&Window> = windows.iter().collect();
-        let input = batch(
-            &refs,
-            &config.normalisation,
-            config.spec.covariance_base,
-            &device,
-        )
-        .input;
-        let at_first_use = seeded(&device, 3, |device| {
-            let model = config.init(device);
-            model.forward(&input);
-            model
-        });
-        let drawn = seeded(&device, 3, |device| config.init(device));
-        assert_eq!(parameter_values(&at_first_use), parameter_values(&drawn));
+        assert_drawn_as_at_first_use(
+            |device| config.init(device),
+            |model, device| {
+                let base = config.spec.covariance_base;
+                model.forward(&batch(&refs, &config.normalisation, base, device).input);
+            },
+        );
     }
 
     #[test]

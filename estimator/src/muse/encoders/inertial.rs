@@ -199,7 +199,7 @@ pub fn mean_velocity_error(fitted: &[VelocitySample], evaluated: &[VelocitySampl
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::muse::compute::{parameter_values, seeded};
+    use crate::muse::compute::{assert_drawn_as_at_first_use, seeded};
     use crate::muse::encoders::pretrain::fit_briefly;
     use rand::{RngExt, SeedableRng};
 
@@ -253,19 +253,12 @@ mod tests {
         assert!(encoder.features(&[], &device).is_empty());
     }
 
-    /// Its weights are the ones the pretraining's first loss drew before
-    /// `seeded` drew them in the fields' order (see the model's test).
     #[test]
     fn initial_weights_are_the_ones_a_first_loss_draws() {
-        let device = Device::flex().autodiff();
         let samples = ramps(4, 1);
         let refs: Vec<_> = samples.iter().collect();
-        let at_first_use = seeded(&device, 3, |device| {
-            let encoder = InertialEncoder::new(device);
+        assert_drawn_as_at_first_use(InertialEncoder::new, |encoder, device| {
             encoder.loss(&refs, device);
-            encoder
         });
-        let drawn = seeded(&device, 3, InertialEncoder::new);
-        assert_eq!(parameter_values(&at_first_use), parameter_values(&drawn));
     }
 }

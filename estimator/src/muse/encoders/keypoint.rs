@@ -316,7 +316,7 @@ pub fn prior_cross_entropy(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::muse::compute::{parameter_values, seeded};
+    use crate::muse::compute::{assert_drawn_as_at_first_use, seeded};
     use crate::muse::encoders::pretrain::fit_briefly;
 
     fn image(width: u32, height: u32, pixel: impl Fn(u32, u32) -> u8) -> GrayImage {
@@ -520,19 +520,12 @@ mod tests {
         }
     }
 
-    /// Its weights are the ones the pretraining's first loss drew before
-    /// `seeded` drew them in the fields' order (see the model's test).
     #[test]
     fn initial_weights_are_the_ones_a_first_loss_draws() {
-        let device = Device::flex().autodiff();
         let samples = rectangles(4, 1);
         let refs: Vec<_> = samples.iter().collect();
-        let at_first_use = seeded(&device, 3, |device| {
-            let encoder = KeypointEncoder::new(device);
+        assert_drawn_as_at_first_use(KeypointEncoder::new, |encoder, device| {
             encoder.loss(&refs, device);
-            encoder
         });
-        let drawn = seeded(&device, 3, KeypointEncoder::new);
-        assert_eq!(parameter_values(&at_first_use), parameter_values(&drawn));
     }
 }
