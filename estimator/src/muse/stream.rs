@@ -38,6 +38,7 @@ use crate::metrics::uncertainty::Gaussian6;
 use burn::module::Param;
 use burn::nn::Linear;
 use burn::tensor::Tensor;
+use std::ops::Range;
 
 /// Why a model cannot stream.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -58,24 +59,67 @@ fn param_values<const D: usize>(param: &Param<Tensor<D>>) -> Vec<f32> {
     values(param.val())
 }
 
-/// A linear layer as plain weights: `y = x W + b`, `W` `[input][output]`.
+/// The column blocks [`Dense::apply_each`] cuts a layer's outputs into,
+/// widest first.
+const BLOCK_WIDTHS: [usize; 4] = [64, 16, 8, 1];
+
+/// A linear layer as plain weights: `y = x W + b`.
 #[derive(Debug, Clone)]
 struct Dense {
-    weight: Vec<f32>,
+    /// `W` (`[input][output]`) packed block by block: for each of the
+    /// column blocks [`Self::apply_each`] cuts the outputs into, left to
+    /// right, its rows one after another (`[input][width]`). The block of
+    /// columns `start..start + width` thus begins at `start * inputs` and
+    /// is read front to back, where the rows of `W` would be read a few
+    /// hundred bytes each with the whole row's stride between them.
+    panels: Vec<f32>,
     bias: Vec<f32>,
+    inputs: usize,
     output: usize,
 }
 
 impl Dense {
     fn of(linear: &Linear) -> Self {
         let [_, output] = linear.weight.val().dims();
+        Self::of_columns(linear, 0..output)
+    }
+
+    /// The outputs `columns` of `linear` alone.
+    fn of_columns(linear: &Linear, columns: Range<usize>) -> Self {
+        let [_, output] = linear.weight.val().dims();
         let bias = linear
             .bias
             .as_ref()
             .map_or_else(|| vec![0.0; output], param_values);
+        let weight: Vec<f32> = param_values(&linear.weight)
+            .chunks_exact(output)
+            .flat_map(|row| &row[columns.clone()])
+            .copied()
+            .collect();
+        Self::new(&weight, bias[columns].to_vec())
+    }
+
+    /// The layer of `weight` (`[input][output]`, row-major) and `bias`
+    /// (`[output]`).
+    fn new(weight: &[f32], bias: Vec<f32>) -> Self {
+        let output = bias.len();
+        let inputs = weight.len() / output.max(1);
+        let mut panels = Vec::with_capacity(weight.len());
+        let mut start = 0;
+        while start < output {
+            let width = BLOCK_WIDTHS
+                .into_iter()
+                .find(|&width| width <= output - start)
+                .unwrap_or(1);
+            for row in weight.chunks_exact(output) {
+                panels.extend_from_slice(&row[start..start + width]);
+            }
+            start += width;
+        }
         Self {
-            weight: param_values(&linear.weight),
+            panels,
             bias,
+            inputs,
             output,
         }
     }
@@ -92,15 +136,16 @@ impl Dense {
     /// so that nothing but the weights and the inputs is loaded in the
     /// inner loop. Blocks of 64 columns (four AVX-512 registers an input,
     /// three inputs' 12 of the 32), then 16 and 8 for what is left (an
-    /// AVX-512 and an AVX register), then single columns. Each output sums its bias and then
-    /// the rows in order, one fused multiply-add each.
+    /// AVX-512 and an AVX register), then single columns: the
+    /// [`BLOCK_WIDTHS`] the weights are packed in. Each output sums its
+    /// bias and then the rows in order, one fused multiply-add each.
     #[inline(always)]
     fn apply_each<const N: usize>(&self, xs: [&[f32]; N]) -> [Vec<f32>; N] {
         let mut ys: [Vec<f32>; N] = std::array::from_fn(|_| self.bias.clone());
-        let done = self.accumulate_blocks::<N, 64>(&xs, 0, &mut ys);
-        let done = self.accumulate_blocks::<N, 16>(&xs, done, &mut ys);
-        let done = self.accumulate_blocks::<N, 8>(&xs, done, &mut ys);
-        self.accumulate_blocks::<N, 1>(&xs, done, &mut ys);
+        let done = self.accumulate_blocks::<N, { BLOCK_WIDTHS[0] }>(&xs, 0, &mut ys);
+        let done = self.accumulate_blocks::<N, { BLOCK_WIDTHS[1] }>(&xs, done, &mut ys);
+        let done = self.accumulate_blocks::<N, { BLOCK_WIDTHS[2] }>(&xs, done, &mut ys);
+        self.accumulate_blocks::<N, { BLOCK_WIDTHS[3] }>(&xs, done, &mut ys);
         ys
     }
 
@@ -133,8 +178,9 @@ impl Dense {
         for (sum, y) in sums.iter_mut().zip(ys.iter()) {
             sum.copy_from_slice(&y[start..start + WIDTH]);
         }
-        for (k, row) in self.weight.chunks_exact(self.output).enumerate() {
-            let weights = &row[start..start + WIDTH];
+        let panel = &self.panels[start * self.inputs..(start + WIDTH) * self.inputs];
+        let (rows, _) = panel.as_chunks::<WIDTH>();
+        for (k, weights) in rows.iter().enumerate() {
             for (sum, x) in sums.iter_mut().zip(xs) {
                 let xk = x[k];
                 for (s, w) in sum.iter_mut().zip(weights) {
@@ -273,7 +319,9 @@ impl Norm {
 #[derive(Debug, Clone)]
 struct BlockWeights {
     norm: Norm,
-    in_proj: Dense,
+    /// `in_proj`'s outputs for `x` (the first `inner`) and for the gate `z`.
+    in_proj_x: Dense,
+    in_proj_z: Dense,
     /// `[kernel][inner]`.
     conv_weight: Vec<f32>,
     conv_bias: Vec<f32>,
@@ -292,7 +340,8 @@ impl BlockWeights {
     fn of(block: &MambaBlock) -> Self {
         Self {
             norm: Norm::of(&block.norm),
-            in_proj: Dense::of(&block.in_proj),
+            in_proj_x: Dense::of_columns(&block.in_proj, 0..block.inner),
+            in_proj_z: Dense::of_columns(&block.in_proj, block.inner..2 * block.inner),
             conv_weight: param_values(&block.conv_weight),
             conv_bias: param_values(&block.conv_bias),
             x_proj: Dense::of(&block.x_proj),
@@ -328,20 +377,29 @@ impl BlockWeights {
     }
 
     /// `x + mixer(RMSNorm(x))` for each of a frame's tokens, in order,
-    /// advancing `state` over them.
+    /// advancing `state` over them. With `last_only`, only the last
+    /// token's output is computed and kept (the others only advance the
+    /// state, through their `x`, `delta` and `B`): after the last block
+    /// nothing reads the others, and their gates and output projection
+    /// would be a third of its products.
     #[inline(always)]
-    fn step(&self, state: &mut BlockState, tokens: &mut [Vec<f32>]) {
-        let inner = self.inner;
+    fn step(&self, state: &mut BlockState, tokens: &mut Vec<Vec<f32>>, last_only: bool) {
         let mut normed = Vec::with_capacity(tokens.len());
         for x in tokens.iter() {
             normed.push(self.norm.apply(x));
         }
-        let projected = self.in_proj.apply_all(&slices(&normed));
+        let first_output = if last_only {
+            tokens.len().saturating_sub(1)
+        } else {
+            0
+        };
+        let projected = self.in_proj_x.apply_all(&slices(&normed));
+        let gates = self.in_proj_z.apply_all(&slices(&normed[first_output..]));
         // Loops rather than closures: a closure's fold can be compiled on
         // its own, without the caller's AVX2.
         let mut activated = Vec::with_capacity(tokens.len());
         for p in &projected {
-            let mut convolved = self.convolve(state, &p[..inner]);
+            let mut convolved = self.convolve(state, p);
             for v in &mut convolved {
                 *v = silu(*v);
             }
@@ -355,15 +413,18 @@ impl BlockWeights {
                 *dt = softplus(*dt);
             }
         }
-        let mut gated = Vec::with_capacity(tokens.len());
+        let mut gated = Vec::with_capacity(gates.len());
         for t in 0..tokens.len() {
             let (b, c) = parameters[t][self.dt_rank..].split_at(self.state);
             let mut y = self.scan(state, &deltas[t], &activated[t], b, c);
-            for (y, z) in y.iter_mut().zip(&projected[t][inner..]) {
-                *y *= silu(*z);
+            if t >= first_output {
+                for (y, z) in y.iter_mut().zip(&gates[t - first_output]) {
+                    *y *= silu(*z);
+                }
+                gated.push(y);
             }
-            gated.push(y);
         }
+        tokens.drain(..first_output);
         for (x, out) in tokens
             .iter_mut()
             .zip(self.out_proj.apply_all(&slices(&gated)))
@@ -464,8 +525,8 @@ fn run_frame(
     states: &mut [BlockState],
     mut tokens: Vec<Vec<f32>>,
 ) -> Vec<f32> {
-    for (block, state) in blocks.iter().zip(states.iter_mut()) {
-        block.step(state, &mut tokens);
+    for (k, (block, state)) in blocks.iter().zip(states.iter_mut()).enumerate() {
+        block.step(state, &mut tokens, k + 1 == blocks.len());
     }
     tokens.pop().unwrap_or_default()
 }
@@ -668,6 +729,34 @@ mod tests {
         }
     }
 
+    #[test]
+    fn a_last_block_gives_the_last_token_and_the_state_a_full_block_gives() {
+        let mamba = MambaConfig {
+            width: 24,
+            blocks: 1,
+            state: 8,
+            expand: 2,
+        };
+        let block =
+            BlockWeights::of(&seeded(&Device::flex(), 4, |device| mamba.init(device)).blocks[0]);
+        let value = |k: usize| ((k * 37 % 101) as f32 - 50.0) / 40.0;
+        let mut full_state = block.initial_state();
+        let mut last_state = block.initial_state();
+        for frame in 0..5 {
+            let tokens: Vec<Vec<f32>> = (0..3)
+                .map(|t| (0..24).map(|k| value(100 * frame + 30 * t + k)).collect())
+                .collect();
+            let mut full = tokens.clone();
+            block.step(&mut full_state, &mut full, false);
+            let mut last = tokens;
+            block.step(&mut last_state, &mut last, true);
+            assert_eq!(last.len(), 1, "frame {frame}");
+            assert_eq!(last[0], full[2], "frame {frame}");
+            assert_eq!(last_state.h, full_state.h, "frame {frame}");
+            assert_eq!(last_state.conv, full_state.conv, "frame {frame}");
+        }
+    }
+
     /// `erf(x) = 2 / sqrt(pi) * int_0^x exp(-t^2) dt` by Simpson's rule (the
     /// integrand is below 1e-27 past 8).
     fn erf_by_simpson(x: f64) -> f64 {
@@ -688,11 +777,8 @@ mod tests {
         // columns; 7 rows.
         let (rows, output) = (7, 91);
         let value = |k: usize| ((k * 37 % 101) as f32 - 50.0) / 17.0;
-        let dense = Dense {
-            weight: (0..rows * output).map(value).collect(),
-            bias: (0..output).map(|j| value(j + 5)).collect(),
-            output,
-        };
+        let weight: Vec<f32> = (0..rows * output).map(value).collect();
+        let dense = Dense::new(&weight, (0..output).map(|j| value(j + 5)).collect());
         let xs: Vec<Vec<f32>> = (0..3)
             .map(|n| (0..rows).map(|k| value(11 * n + k + 3)).collect())
             .collect();
@@ -702,7 +788,7 @@ mod tests {
                 (0..output)
                     .map(|j| {
                         (0..rows).fold(dense.bias[j], |y, k| {
-                            x[k].mul_add(dense.weight[k * output + j], y)
+                            x[k].mul_add(weight[k * output + j], y)
                         })
                     })
                     .collect()
