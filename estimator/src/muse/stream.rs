@@ -31,7 +31,7 @@ use super::mamba::{CONV_KERNEL, MambaBlock};
 use super::model::{
     CovarianceBase, Decoder, Encoder, Muse, MuseConfig, Normalisation, TokenLayout,
 };
-use super::scan::kernel::{exp_nonpositive, sigmoid, softplus, transpose};
+use super::scan::kernel::{exp_nonpositive, lane_dot, sigmoid, softplus, transpose};
 use super::simd::{Simd, with_simd};
 use super::window::{AnchorFrame, SKIP_FEATURE_DIM, StreamInputs};
 use crate::metrics::uncertainty::Gaussian6;
@@ -302,10 +302,9 @@ impl Norm {
 
     #[inline(always)]
     fn apply(&self, x: &[f32]) -> Vec<f32> {
-        let mut sum_of_squares = 0.0;
-        for v in x {
-            sum_of_squares += v * v;
-        }
+        // In 16 partial sums: one running sum was a chain of 128 dependent
+        // additions, 0.2 us a norm and 13 norms an update.
+        let sum_of_squares = lane_dot(x, x);
         let scale = 1.0 / (sum_of_squares / x.len() as f32 + self.epsilon).sqrt();
         let mut normed = self.gamma.clone();
         for (n, v) in normed.iter_mut().zip(x) {

@@ -220,7 +220,7 @@ const LANES: usize = 16;
 /// `sum_d a[d] * b[d]` in [`LANES`] partial sums (fused multiply-adds), in
 /// the same order at every SIMD level.
 #[inline(always)]
-fn lane_dot(a: &[f32], b: &[f32]) -> f32 {
+pub(crate) fn lane_dot(a: &[f32], b: &[f32]) -> f32 {
     let (a_chunks, b_chunks) = (a.chunks_exact(LANES), b.chunks_exact(LANES));
     let tail = a_chunks
         .remainder()
