@@ -380,7 +380,7 @@ impl BlockWeights {
     /// token's output is computed and kept (the others only advance the
     /// state, through their `x`, `delta` and `B`): after the last block
     /// nothing reads the others, and their gates and output projection
-    /// would be a third of its products.
+    /// would be two fifths of its products.
     #[inline(always)]
     fn step(&self, state: &mut BlockState, tokens: &mut Vec<Vec<f32>>, last_only: bool) {
         let mut normed = Vec::with_capacity(tokens.len());
