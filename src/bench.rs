@@ -15,6 +15,7 @@ use muse_estimator::muse::inputs::{batch, fit_normalisation};
 use muse_estimator::muse::model::{
     CovarianceBase, Modalities, ModelSpec, MuseConfig, MuseMode, TokenLayout,
 };
+use muse_estimator::muse::predict::MuseEstimator;
 use muse_estimator::muse::scan::kernel::{
     ScanInputs, ScanShape, selective_scan, selective_scan_backward,
 };
@@ -224,8 +225,10 @@ pub fn bench_train_step(batch: usize, steps: usize, device: ComputeDevice) -> Re
     Ok(())
 }
 
-/// Times MUSE inference on one core: one window at batch 1, and the
-/// streaming update per frame (interleaved layout); prints medians.
+/// Times MUSE inference on one core: one window at batch 1 as
+/// `MuseEstimator::predict` runs it (the plain-loop network on the CPU)
+/// and through burn's forward pass, and the streaming update per frame
+/// (interleaved layout); prints medians.
 pub fn bench_inference(repeats: usize, window_device: ComputeDevice) -> Result<()> {
     let (windows, config) = synthetic_windows(1);
     let device = window_device.device()?;
@@ -234,7 +237,8 @@ pub fn bench_inference(repeats: usize, window_device: ComputeDevice) -> Result<(
         .num_threads(1)
         .build()
         .context("a one-thread pool for the benchmark")?;
-    let window_s = one_thread.install(|| {
+    let estimator = MuseEstimator::new(model.clone(), config.clone());
+    let (predict_s, forward_s) = one_thread.install(|| {
         let input = batch(
             &[&windows[0]],
             &config.normalisation,
@@ -242,16 +246,22 @@ pub fn bench_inference(repeats: usize, window_device: ComputeDevice) -> Result<(
             &device,
         )
         .input;
-        median_wall_s(repeats, &|| {
-            let output = model.forward(&input);
-            let _ = output.ldl.into_data();
-        })
+        (
+            median_wall_s(repeats, &|| {
+                std::hint::black_box(estimator.predict(&windows[0]));
+            }),
+            median_wall_s(repeats, &|| {
+                let output = model.forward(&input);
+                let _ = output.ldl.into_data();
+            }),
+        )
     });
     println!(
-        "muse inference on {window_device}, one window of {} frames at batch 1, one thread, median of {}: {:.2} ms",
+        "muse inference on {window_device}, one window of {} frames at batch 1 (`MuseEstimator::predict`: inputs, network, Gaussians), one thread, median of {}: {:.2} ms; burn's forward pass alone: {:.2} ms",
         WINDOW_FRAMES,
         repeats.max(1),
-        1e3 * window_s
+        1e3 * predict_s,
+        1e3 * forward_s
     );
     let flight = mis_scaled_flight("bench", WINDOW_FRAMES, 0.05, 0.002, 2);
     let mut interleaved = config;

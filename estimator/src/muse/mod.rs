@@ -36,6 +36,7 @@ pub mod loss;
 pub mod mamba;
 pub mod model;
 pub mod param_ids;
+pub mod plain;
 pub mod predict;
 pub mod scan;
 pub mod simd;

@@ -4,14 +4,16 @@
 use std::path::Path;
 
 use burn::module::Module;
-use burn::tensor::Device;
+use burn::tensor::{Device, Tensor};
 use nalgebra::Matrix6;
+use rayon::prelude::*;
 
 use super::compute::ComputeDevice;
 use super::flight::FlightRecord;
 use super::inputs::batch;
 use super::ldl::LDL_DIM;
-use super::model::{Muse, MuseConfig, Recalibration};
+use super::model::{Muse, MuseConfig, MuseInput, Recalibration};
+use super::plain::{PlainMuse, PlainOutput};
 use super::train::{ModelDir, TrainError, load_model};
 use super::window::{WINDOW_FRAMES, Window, cut_window};
 use crate::lie::{SE3, se3};
@@ -23,6 +25,10 @@ pub struct MuseEstimator {
     config: MuseConfig,
     /// Where the model's weights are, so its inputs go there too.
     device: Device,
+    /// The network in plain loops when the weights are on the CPU: a
+    /// window runs there without burn's per-op tensors ([`PlainMuse`]),
+    /// the windows of a batch spread over the cores.
+    plain: Option<PlainMuse>,
 }
 
 impl MuseEstimator {
@@ -46,10 +52,12 @@ impl MuseEstimator {
             .into_iter()
             .next()
             .unwrap_or_else(Device::flex);
+        let plain = (device == Device::flex()).then(|| PlainMuse::of(&model));
         Self {
             model,
             config,
             device,
+            plain,
         }
     }
 
@@ -83,18 +91,18 @@ impl MuseEstimator {
             &self.device,
         )
         .input;
-        let output = self.model.forward(&input);
         let frames = windows[0].len();
-        let means = output
-            .mean
-            .into_data()
-            .try_to_vec::<f32>()
-            .unwrap_or_default();
-        let ldl = output
-            .ldl
-            .into_data()
-            .try_to_vec::<f32>()
-            .unwrap_or_default();
+        let output = match &self.plain {
+            Some(plain) => plain_forward(plain, input, windows.len(), frames),
+            None => {
+                let output = self.model.forward(&input);
+                PlainOutput {
+                    mean: values(output.mean),
+                    ldl: values(output.ldl),
+                }
+            }
+        };
+        let (means, ldl) = (output.mean, output.ldl);
         let normalisation = &config.normalisation;
         windows
             .iter()
@@ -125,6 +133,45 @@ impl MuseEstimator {
     pub fn predict(&self, window: &Window) -> Vec<Gaussian6> {
         self.predict_batch(&[window]).remove(0)
     }
+}
+
+fn values(tensor: Tensor<3>) -> Vec<f32> {
+    tensor.into_data().try_to_vec::<f32>().unwrap_or_default()
+}
+
+/// [`PlainMuse::window`] of each of a batch's `windows` windows of `frames`
+/// frames, on every core, in the batch's order.
+fn plain_forward(
+    plain: &PlainMuse,
+    input: MuseInput,
+    windows: usize,
+    frames: usize,
+) -> PlainOutput {
+    let [image, imu, odometry] = [input.image, input.imu, input.odometry].map(values);
+    let outputs: Vec<PlainOutput> = (0..windows)
+        .into_par_iter()
+        .map(|w| {
+            plain.window(
+                element(&image, windows, w),
+                element(&imu, windows, w),
+                element(&odometry, windows, w),
+                frames,
+            )
+        })
+        .collect();
+    PlainOutput {
+        mean: outputs
+            .iter()
+            .flat_map(|o| o.mean.iter().copied())
+            .collect(),
+        ldl: outputs.iter().flat_map(|o| o.ldl.iter().copied()).collect(),
+    }
+}
+
+/// Element `w` of a batch of `windows` equal elements, flattened.
+fn element(values: &[f32], windows: usize, w: usize) -> &[f32] {
+    let size = values.len() / windows;
+    &values[w * size..(w + 1) * size]
 }
 
 /// A corrected pose and its covariance.
