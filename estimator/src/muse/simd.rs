@@ -1,6 +1,7 @@
 //! Which vector instructions the hand-written kernels run on (the scan, the
-//! convolution, the stream, and the simulator's image formation): each is
-//! compiled for every [`Simd`] level and the level is chosen at run time,
+//! convolution, the plain-loop network, and the simulator's image
+//! formation): each is compiled for every [`Simd`] level and the level is
+//! chosen at run time,
 //! so that one binary runs on any x86-64 and uses AVX-512 where the CPU has
 //! it. The levels give the same bits: the kernels spell out every fused
 //! multiply-add (`mul_add`, a library call at the baseline level) and every
