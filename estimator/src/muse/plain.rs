@@ -32,7 +32,8 @@ use burn::nn::Linear;
 use burn::tensor::Tensor;
 use std::ops::Range;
 
-fn values<const D: usize>(tensor: Tensor<D>) -> Vec<f32> {
+/// A tensor's values, row-major.
+pub(super) fn values<const D: usize>(tensor: Tensor<D>) -> Vec<f32> {
     tensor.into_data().try_to_vec::<f32>().unwrap_or_default()
 }
 
@@ -646,7 +647,10 @@ fn window_body(
     // reads it: in the concatenated layout the last stream's tokens, which
     // come last, so the last block computes those only.
     let (tokens, first_output) = match network.layout {
-        TokenLayout::Concatenated => ((streams.concat()), (count - 1) * frames),
+        TokenLayout::Concatenated => (
+            streams.into_iter().flatten().collect(),
+            (count - 1) * frames,
+        ),
         TokenLayout::Interleaved => {
             let mut tokens = Vec::with_capacity(count * frames);
             let mut streams: Vec<_> = streams.into_iter().map(Vec::into_iter).collect();
@@ -694,23 +698,46 @@ fn run_tokens(
     tokens
 }
 
+/// Test support: gives `model`'s zero-initialised final layers (the
+/// covariance head's, the mean head's and the skip connection's) random
+/// N(0, 0.3^2) weights, each layer seeded by `seed` plus its input times
+/// output size, so that a check of the outputs is not of zeros.
+#[cfg(test)]
+pub(crate) fn randomise_final_layers(model: &mut Muse, device: &burn::tensor::Device, seed: u64) {
+    use super::compute::seeded;
+    use super::ldl::LDL_DIM;
+    use burn::nn::{Initializer, LinearConfig};
+    let width = model.covariance_head.hidden.weight.val().dims()[1];
+    let random = |input: usize, output: usize| {
+        seeded(device, seed + (input * output) as u64, |device| {
+            LinearConfig::new(input, output)
+                .with_initializer(Initializer::Normal {
+                    mean: 0.0,
+                    std: 0.3,
+                })
+                .init(device)
+        })
+    };
+    model.covariance_head.output = random(width, LDL_DIM);
+    if let Some(head) = model.mean_head.as_mut() {
+        head.decoder.output = random(width, 6);
+        if let Some(skip) = head.skip.as_mut() {
+            skip.output = random(SKIP_FEATURE_DIM, 6);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::muse::compute::seeded;
     use crate::muse::inputs::{batch, fit_normalisation};
-    use crate::muse::ldl::LDL_DIM;
     use crate::muse::mamba::MambaConfig;
     use crate::muse::model::{CovarianceBase, Modalities, ModelSpec, MuseConfig, MuseMode};
     use crate::muse::scan::kernel::worst_activation_errors;
     use crate::muse::synthetic::mis_scaled_flight;
     use crate::muse::window::{StreamInputs, cut_window};
-    use burn::nn::{Initializer, LinearConfig};
     use burn::tensor::Device;
-
-    fn values(tensor: Tensor<3>) -> Vec<f32> {
-        tensor.into_data().try_to_vec::<f32>().expect("f32 values")
-    }
 
     /// The largest difference between `a` and `b` relative to `b`'s
     /// largest value.
@@ -782,24 +809,7 @@ mod tests {
             };
             (config.image_dim, config.imu_dim, config.odometry_dim) = (24, 24, 24);
             let mut model = seeded(&device, k as u64, |device| config.init(device));
-            // Random final layers, so that the check is not of zeros.
-            let random = |input: usize, output: usize, seed: u64| {
-                seeded(&device, seed, |device| {
-                    LinearConfig::new(input, output)
-                        .with_initializer(Initializer::Normal {
-                            mean: 0.0,
-                            std: 0.3,
-                        })
-                        .init(device)
-                })
-            };
-            model.covariance_head.output = random(32, LDL_DIM, 10 + k as u64);
-            if let Some(head) = model.mean_head.as_mut() {
-                head.decoder.output = random(32, 6, 20 + k as u64);
-                if let Some(skip) = head.skip.as_mut() {
-                    skip.output = random(6, 6, 30 + k as u64);
-                }
-            }
+            randomise_final_layers(&mut model, &device, 1000 * k as u64);
             let input = batch(&[&window], &normalisation, spec.covariance_base, &device).input;
             let expected = model.forward(&input);
             let (expected_mean, expected_ldl) = (values(expected.mean), values(expected.ldl));

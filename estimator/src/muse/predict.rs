@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use burn::module::Module;
-use burn::tensor::{Device, Tensor};
+use burn::tensor::Device;
 use nalgebra::Matrix6;
 use rayon::prelude::*;
 
@@ -13,7 +13,7 @@ use super::flight::FlightRecord;
 use super::inputs::batch;
 use super::ldl::LDL_DIM;
 use super::model::{Muse, MuseConfig, MuseInput, Recalibration};
-use super::plain::{PlainMuse, PlainOutput};
+use super::plain::{PlainMuse, PlainOutput, values};
 use super::train::{ModelDir, TrainError, load_model};
 use super::window::{WINDOW_FRAMES, Window, cut_window};
 use crate::lie::{SE3, se3};
@@ -133,10 +133,6 @@ impl MuseEstimator {
     pub fn predict(&self, window: &Window) -> Vec<Gaussian6> {
         self.predict_batch(&[window]).remove(0)
     }
-}
-
-fn values(tensor: Tensor<3>) -> Vec<f32> {
-    tensor.into_data().try_to_vec::<f32>().unwrap_or_default()
 }
 
 /// [`PlainMuse::window`] of each of a batch's `windows` windows of `frames`

@@ -104,13 +104,12 @@ mod tests {
     use super::*;
     use crate::muse::evaluation::EmpiricalCovariances;
     use crate::muse::inputs::fit_normalisation_for;
-    use crate::muse::ldl::LDL_DIM;
     use crate::muse::mamba::MambaConfig;
     use crate::muse::model::{Modalities, ModelSpec, MuseMode};
+    use crate::muse::plain::randomise_final_layers;
     use crate::muse::predict::MuseEstimator;
     use crate::muse::synthetic::mis_scaled_flight;
     use crate::muse::window::{Window, cut_window};
-    use burn::nn::Initializer;
 
     const INPUTS: StreamInputs = StreamInputs::PRETRAINED;
 
@@ -148,24 +147,7 @@ mod tests {
         config.odometry_dim = 24;
         let device = Device::flex();
         let mut model = seeded(&device, 9, |device| config.init(device));
-        // Random final layers, so that the check is not of zeros.
-        let random = |input: usize, output: usize| {
-            seeded(&device, (input * output) as u64, |device| {
-                burn::nn::LinearConfig::new(input, output)
-                    .with_initializer(Initializer::Normal {
-                        mean: 0.0,
-                        std: 0.3,
-                    })
-                    .init(device)
-            })
-        };
-        model.covariance_head.output = random(32, LDL_DIM);
-        if let Some(head) = model.mean_head.as_mut() {
-            head.decoder.output = random(32, 6);
-            if let Some(skip) = head.skip.as_mut() {
-                skip.output = random(6, 6);
-            }
-        }
+        randomise_final_layers(&mut model, &device, 0);
         for base in [
             CovarianceBase::Free,
             CovarianceBase::Filter,
