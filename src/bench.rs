@@ -216,9 +216,10 @@ pub fn bench_train_step(batch: usize, steps: usize, device: ComputeDevice) -> Re
         wall_s.push(started.elapsed().as_secs_f64());
     }
     println!(
-        "muse train step on {device} (batch {batch}, {} tokens, width 128, 4 blocks, {} rayon threads, median of {}): {:.3} s",
+        "muse train step on {device} (batch {batch}, {} tokens, width 128, 4 blocks, {} rayon threads, the batch in {} shard(s), median of {}): {:.3} s",
         3 * WINDOW_FRAMES,
         rayon::current_num_threads(),
+        trainer.shards(),
         wall_s.len(),
         median(wall_s)
     );

@@ -17,13 +17,19 @@
 //! weights.
 //! Every file is written beside its final name and renamed into place, so a
 //! crash leaves the previous checkpoint whole.
+//!
+//! On the CPU a step's batch is cut into [`CPU_SHARDS`] shards, whose
+//! forward and backward passes run at once, each on its own share of the
+//! cores, and whose gradients are summed before the update: burn runs the
+//! small operations of one pass on one thread, so one pass over the whole
+//! batch left a core idle for much of the step.
 
 use std::fs;
 use std::path::{Path, PathBuf};
 
 use burn::grad_clipping::GradientClippingConfig;
 use burn::module::Module;
-use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
+use burn::optim::{AdamWConfig, GradientsAccumulator, GradientsParams, ModuleOptimizer};
 use burn::store::{ModuleSnapshot, SafetensorsStore};
 use burn::tensor::{Bytes, Device, Tensor};
 use rand::SeedableRng;
@@ -37,8 +43,8 @@ use super::evaluation::{
     fit_recalibration,
 };
 use super::flight::FlightRecord;
-use super::inputs::{Batch, batch, fit_normalisation_for, precision_tensor};
-use super::loss::{Losses, losses};
+use super::inputs::{batch, fit_normalisation_for, precision_tensor};
+use super::loss::losses;
 use super::model::{
     CovarianceBase, MODEL_FORMAT, ModelSpec, Muse, MuseConfig, MuseMode, Recalibration,
 };
@@ -312,6 +318,11 @@ pub fn windows_of(
         .collect()
 }
 
+/// Shards of a training batch on the CPU. A fixed count, not one per
+/// core, so that a step's sums, and so the trained weights, are the same
+/// on every machine.
+pub const CPU_SHARDS: usize = 2;
+
 /// A model and its optimisers on an autodiff device.
 pub struct Trainer {
     /// The model being trained.
@@ -323,6 +334,81 @@ pub struct Trainer {
     options: TrainOptions,
     precision: Tensor<2>,
     device: Device,
+    /// One thread pool per shard, each with its share of the cores; a
+    /// single pool (the caller's threads) on a GPU, which runs the batch
+    /// as one.
+    shard_pools: Vec<rayon::ThreadPool>,
+}
+
+/// One shard's share of a step: its loss terms (L_geo, L_s, L_nll, total)
+/// and the gradients of its total loss times its share of the batch,
+/// those of the mean head apart.
+struct ShardGradients {
+    values: [f32; 4],
+    mean: Option<GradientsParams>,
+    rest: GradientsParams,
+}
+
+/// The forward and backward pass of `windows`, `weight` of the batch, on
+/// `model`'s own autodiff graph on `device`.
+fn shard_gradients(
+    model: Muse,
+    windows: &[&Window],
+    config: &MuseConfig,
+    precision: &Tensor<2>,
+    device: &Device,
+    weight: f32,
+) -> Result<ShardGradients, (&'static str, f32)> {
+    let batch = batch(
+        windows,
+        &config.normalisation,
+        config.spec.covariance_base,
+        device,
+    );
+    let output = model.forward(&batch.input);
+    let terms = losses(
+        output.mean,
+        output.ldl,
+        batch.target,
+        precision,
+        batch.base.as_ref(),
+    );
+    let total = terms.total(config.spec.mode == MuseMode::NonZeroMean);
+    let values = [
+        scalar(&terms.geodesic),
+        scalar(&terms.smoothness),
+        scalar(&terms.nll),
+        scalar(&total),
+    ];
+    for (name, value) in ["L_geo", "L_s", "L_nll", "total"].into_iter().zip(values) {
+        if !value.is_finite() {
+            return Err((name, value));
+        }
+    }
+    let mut grads = (total * weight).backward();
+    let mean = model
+        .mean_head
+        .as_ref()
+        .map(|head| GradientsParams::from_module(&mut grads, head));
+    let rest = GradientsParams::from_grads(grads, &model);
+    Ok(ShardGradients { values, mean, rest })
+}
+
+/// Thread pools that split the caller's threads evenly among `shards`
+/// (one thread each when there are fewer threads than shards).
+fn shard_pools(shards: usize) -> Vec<rayon::ThreadPool> {
+    let threads = (rayon::current_num_threads() / shards).max(1);
+    (0..shards)
+        .map(|shard| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .thread_name(move |k| format!("muse-train-shard{shard}-{k}"))
+                .build()
+                .unwrap_or_else(|error| {
+                    panic!("training: no thread pool for shard {shard}: {error}")
+                })
+        })
+        .collect()
 }
 
 impl Trainer {
@@ -334,6 +420,21 @@ impl Trainer {
     }
 
     fn with_model(model: Muse, config: MuseConfig, options: TrainOptions, device: &Device) -> Self {
+        let shards = if *device == Device::flex().autodiff() {
+            CPU_SHARDS
+        } else {
+            1
+        };
+        Self::with_shards(model, config, options, device, shards)
+    }
+
+    fn with_shards(
+        model: Muse,
+        config: MuseConfig,
+        options: TrainOptions,
+        device: &Device,
+        shards: usize,
+    ) -> Self {
         let optimizer = || {
             AdamWConfig::new()
                 .with_weight_decay(options.weight_decay)
@@ -351,57 +452,73 @@ impl Trainer {
             options,
             precision,
             device: device.clone(),
+            shard_pools: shard_pools(shards),
         }
     }
 
-    fn losses(&self, model: &Muse, batch: &Batch) -> Losses {
-        let output = model.forward(&batch.input);
-        losses(
-            output.mean,
-            output.ldl,
-            batch.target.clone(),
-            &self.precision,
-            batch.base.as_ref(),
-        )
+    /// Shards a batch is cut into: [`CPU_SHARDS`] on the CPU, 1 on a GPU.
+    pub fn shards(&self) -> usize {
+        self.shard_pools.len()
     }
 
     /// One optimisation step on `windows`; returns the batch's loss terms
     /// (L_geo, L_s, L_nll) and total, or the name of a non-finite term.
+    ///
+    /// Each shard's pass runs on a fork of the model (its own autodiff
+    /// graph) in its own pool; its loss is weighted by its share of the
+    /// windows, so the summed gradients and the loss terms are those of
+    /// the whole batch's mean.
     pub fn step(&mut self, windows: &[&Window]) -> Result<[f32; 4], (&'static str, f32)> {
-        let batch = batch(
-            windows,
-            &self.config.normalisation,
-            self.config.spec.covariance_base,
-            &self.device,
-        );
-        let with_mean = self.config.spec.mode == MuseMode::NonZeroMean;
-        let terms = self.losses(&self.model, &batch);
-        let total = terms.total(with_mean);
-        let values = [
-            scalar(&terms.geodesic),
-            scalar(&terms.smoothness),
-            scalar(&terms.nll),
-            scalar(&total),
-        ];
-        for (name, value) in ["L_geo", "L_s", "L_nll", "total"].into_iter().zip(values) {
-            if !value.is_finite() {
-                return Err((name, value));
+        let shard_len = windows.len().div_ceil(self.shards()).max(1);
+        let (config, precision, device) = (&self.config, &self.precision, &self.device);
+        let results: Vec<Result<ShardGradients, (&'static str, f32)>> =
+            std::thread::scope(|scope| {
+                let passes: Vec<_> = windows
+                    .chunks(shard_len)
+                    .zip(&self.shard_pools)
+                    .map(|(shard, pool)| {
+                        let model = self.model.clone().fork(device);
+                        let weight = shard.len() as f32 / windows.len() as f32;
+                        scope.spawn(move || {
+                            pool.install(|| {
+                                shard_gradients(model, shard, config, precision, device, weight)
+                            })
+                        })
+                    })
+                    .collect();
+                passes
+                    .into_iter()
+                    .map(|pass| {
+                        pass.join()
+                            .unwrap_or_else(|panic| std::panic::resume_unwind(panic))
+                    })
+                    .collect()
+            });
+        let mut values = [0.0f32; 4];
+        let mut mean_grads = GradientsAccumulator::new();
+        let mut rest_grads = GradientsAccumulator::new();
+        for (shard, result) in windows.chunks(shard_len).zip(results) {
+            let gradients = result?;
+            let weight = shard.len() as f32 / windows.len() as f32;
+            for (sum, value) in values.iter_mut().zip(gradients.values) {
+                *sum += weight * value;
             }
+            if let (Some(head), Some(grads)) = (&self.model.mean_head, gradients.mean) {
+                mean_grads.accumulate(head, grads);
+            }
+            rest_grads.accumulate(&self.model, gradients.rest);
         }
-        let mut grads = total.backward();
         let model = self.model.clone();
         let model = match &model.mean_head {
-            Some(head) => {
-                let mean_grads = GradientsParams::from_module(&mut grads, head);
+            Some(_) => {
                 self.optimizer_mean
-                    .step(self.options.learning_rate_mean, model, mean_grads)
+                    .step(self.options.learning_rate_mean, model, mean_grads.grads())
             }
             None => model,
         };
-        let rest_grads = GradientsParams::from_grads(grads, &model);
-        self.model = self
-            .optimizer_rest
-            .step(self.options.learning_rate_rest, model, rest_grads);
+        self.model =
+            self.optimizer_rest
+                .step(self.options.learning_rate_rest, model, rest_grads.grads());
         Ok(values)
     }
 
@@ -882,6 +999,63 @@ mod tests {
         // -2.9 with the shrunk P; the attitude part is white noise, so only
         // the translation (about half) can be learnt.
         assert!(after[0] < -1.0, "L_geo {}", after[0]);
+    }
+
+    /// The batch cut into shards, their gradients summed, takes the step
+    /// the whole batch takes in one pass: the same loss terms, and the
+    /// same losses after a few steps, to float rounding.
+    #[test]
+    fn a_step_on_shards_follows_a_step_on_the_whole_batch() {
+        let flight = mis_scaled_flight("tiny", 160, 0.05, 0.002, 1);
+        let windows = windows_of(&[&flight], WINDOW_FRAMES, 10, INPUTS);
+        assert_eq!(windows.len(), 7, "shards of 4 and 3 windows");
+        let options = TrainOptions {
+            learning_rate_mean: 3e-3,
+            learning_rate_rest: 3e-3,
+            ..TrainOptions::default()
+        };
+        let config = small_config(&windows);
+        let device = Device::flex().autodiff();
+        let whole = Trainer::new(config.clone(), options.clone(), &device);
+        assert_eq!(whole.shards(), CPU_SHARDS);
+        let model = whole.model.clone();
+        let mut trainers = [1, CPU_SHARDS].map(|shards| {
+            Trainer::with_shards(
+                model.clone(),
+                config.clone(),
+                options.clone(),
+                &device,
+                shards,
+            )
+        });
+        let refs: Vec<&Window> = windows.iter().collect();
+        for step in 0..5 {
+            let [one, sharded] = trainers
+                .each_mut()
+                .map(|trainer| trainer.step(&refs).expect("finite losses"));
+            for (term, (a, b)) in ["geo", "smoothness", "nll", "total"]
+                .iter()
+                .zip(one.iter().zip(&sharded))
+            {
+                assert!(
+                    (a - b).abs() <= 1e-4 * a.abs().max(1.0),
+                    "{term} of step {step}: whole batch {a}, shards {b}"
+                );
+            }
+        }
+        let [one, sharded] = trainers
+            .each_ref()
+            .map(|trainer| trainer.evaluate(&windows));
+        println!("after 5 steps: whole batch {one:?}, shards {sharded:?}");
+        for (term, (a, b)) in ["geo", "smoothness", "nll", "total"]
+            .iter()
+            .zip(one.iter().zip(&sharded))
+        {
+            assert!(
+                (a - b).abs() <= 1e-4 * a.abs().max(1.0),
+                "{term} after 5 steps: whole batch {a}, shards {b}"
+            );
+        }
     }
 
     /// Training on burn's wgpu backend (llvmpipe on a machine without a
