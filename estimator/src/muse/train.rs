@@ -470,15 +470,18 @@ impl Trainer {
     /// the whole batch's mean.
     pub fn step(&mut self, windows: &[&Window]) -> Result<[f32; 4], (&'static str, f32)> {
         let shard_len = windows.len().div_ceil(self.shards()).max(1);
+        let shards: Vec<(&[&Window], f32)> = windows
+            .chunks(shard_len)
+            .map(|shard| (shard, shard.len() as f32 / windows.len() as f32))
+            .collect();
         let (config, precision, device) = (&self.config, &self.precision, &self.device);
         let results: Vec<Result<ShardGradients, (&'static str, f32)>> =
             std::thread::scope(|scope| {
-                let passes: Vec<_> = windows
-                    .chunks(shard_len)
+                let passes: Vec<_> = shards
+                    .iter()
                     .zip(&self.shard_pools)
-                    .map(|(shard, pool)| {
+                    .map(|(&(shard, weight), pool)| {
                         let model = self.model.clone().fork(device);
-                        let weight = shard.len() as f32 / windows.len() as f32;
                         scope.spawn(move || {
                             pool.install(|| {
                                 shard_gradients(model, shard, config, precision, device, weight)
@@ -497,9 +500,8 @@ impl Trainer {
         let mut values = [0.0f32; 4];
         let mut mean_grads = GradientsAccumulator::new();
         let mut rest_grads = GradientsAccumulator::new();
-        for (shard, result) in windows.chunks(shard_len).zip(results) {
+        for ((_, weight), result) in shards.iter().zip(results) {
             let gradients = result?;
-            let weight = shard.len() as f32 / windows.len() as f32;
             for (sum, value) in values.iter_mut().zip(gradients.values) {
                 *sum += weight * value;
             }
