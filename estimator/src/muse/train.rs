@@ -334,9 +334,9 @@ pub struct Trainer {
     options: TrainOptions,
     precision: Tensor<2>,
     device: Device,
-    /// One thread pool per shard, each with its share of the cores; a
-    /// single pool (the caller's threads) on a GPU, which runs the batch
-    /// as one.
+    /// One thread pool per shard, each with its share of the caller's
+    /// threads; on a GPU, which takes the batch as one, a single pool
+    /// with all of them.
     shard_pools: Vec<rayon::ThreadPool>,
 }
 
@@ -1034,28 +1034,36 @@ mod tests {
         for step in 0..5 {
             let [one, sharded] = trainers
                 .each_mut()
-                .map(|trainer| trainer.step(&refs).expect("finite losses"));
-            for (term, (a, b)) in ["geo", "smoothness", "nll", "total"]
-                .iter()
-                .zip(one.iter().zip(&sharded))
-            {
-                assert!(
-                    (a - b).abs() <= 1e-4 * a.abs().max(1.0),
-                    "{term} of step {step}: whole batch {a}, shards {b}"
-                );
-            }
+                .map(|trainer| trainer.step(&refs).expect("finite losses").map(f64::from));
+            assert_terms_agree(
+                one,
+                sharded,
+                1e-4,
+                &format!("of step {step}, whole batch against shards"),
+            );
         }
         let [one, sharded] = trainers
             .each_ref()
             .map(|trainer| trainer.evaluate(&windows));
         println!("after 5 steps: whole batch {one:?}, shards {sharded:?}");
+        assert_terms_agree(
+            one,
+            sharded,
+            1e-4,
+            "after 5 steps, whole batch against shards",
+        );
+    }
+
+    /// Panics unless each loss term (L_geo, L_s, L_nll, total) of `a` and
+    /// `b` agrees within `tolerance` of `max(|a|, 1)`.
+    fn assert_terms_agree(a: [f64; 4], b: [f64; 4], tolerance: f64, context: &str) {
         for (term, (a, b)) in ["geo", "smoothness", "nll", "total"]
             .iter()
-            .zip(one.iter().zip(&sharded))
+            .zip(a.iter().zip(&b))
         {
             assert!(
-                (a - b).abs() <= 1e-4 * a.abs().max(1.0),
-                "{term} after 5 steps: whole batch {a}, shards {b}"
+                (a - b).abs() <= tolerance * a.abs().max(1.0),
+                "{term} {context}: {a} against {b}"
             );
         }
     }
@@ -1094,15 +1102,12 @@ mod tests {
             }
             let (on_cpu, on_gpu) = (cpu.evaluate(&windows), gpu.evaluate(&windows));
             println!("after {steps} steps: cpu {on_cpu:?}, wgpu {on_gpu:?}");
-            for (term, (c, g)) in ["geo", "smoothness", "nll", "total"]
-                .iter()
-                .zip(on_cpu.iter().zip(&on_gpu))
-            {
-                assert!(
-                    (c - g).abs() <= 1e-3 * c.abs().max(1.0),
-                    "{term} after {steps} steps: cpu {c}, wgpu {g}"
-                );
-            }
+            assert_terms_agree(
+                on_cpu,
+                on_gpu,
+                1e-3,
+                &format!("after {steps} steps, cpu against wgpu"),
+            );
         }
     }
 
