@@ -528,3 +528,30 @@ impl Muse {
         }
     }
 }
+
+/// Test support: gives `model`'s zero-initialised final layers (the
+/// covariance head's, the mean head's and the skip connection's) random
+/// N(0, 0.3^2) weights, each layer seeded by `seed` plus its input times
+/// output size, so that a check of the outputs is not of zeros.
+#[cfg(test)]
+pub(crate) fn randomise_final_layers(model: &mut Muse, device: &Device, seed: u64) {
+    use super::compute::seeded;
+    let width = model.covariance_head.hidden.weight.val().dims()[1];
+    let random = |input: usize, output: usize| {
+        seeded(device, seed + (input * output) as u64, |device| {
+            LinearConfig::new(input, output)
+                .with_initializer(Initializer::Normal {
+                    mean: 0.0,
+                    std: 0.3,
+                })
+                .init(device)
+        })
+    };
+    model.covariance_head.output = random(width, LDL_DIM);
+    if let Some(head) = model.mean_head.as_mut() {
+        head.decoder.output = random(width, 6);
+        if let Some(skip) = head.skip.as_mut() {
+            skip.output = random(SKIP_FEATURE_DIM, 6);
+        }
+    }
+}

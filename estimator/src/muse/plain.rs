@@ -698,42 +698,15 @@ fn run_tokens(
     tokens
 }
 
-/// Test support: gives `model`'s zero-initialised final layers (the
-/// covariance head's, the mean head's and the skip connection's) random
-/// N(0, 0.3^2) weights, each layer seeded by `seed` plus its input times
-/// output size, so that a check of the outputs is not of zeros.
-#[cfg(test)]
-pub(crate) fn randomise_final_layers(model: &mut Muse, device: &burn::tensor::Device, seed: u64) {
-    use super::compute::seeded;
-    use super::ldl::LDL_DIM;
-    use burn::nn::{Initializer, LinearConfig};
-    let width = model.covariance_head.hidden.weight.val().dims()[1];
-    let random = |input: usize, output: usize| {
-        seeded(device, seed + (input * output) as u64, |device| {
-            LinearConfig::new(input, output)
-                .with_initializer(Initializer::Normal {
-                    mean: 0.0,
-                    std: 0.3,
-                })
-                .init(device)
-        })
-    };
-    model.covariance_head.output = random(width, LDL_DIM);
-    if let Some(head) = model.mean_head.as_mut() {
-        head.decoder.output = random(width, 6);
-        if let Some(skip) = head.skip.as_mut() {
-            skip.output = random(SKIP_FEATURE_DIM, 6);
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::muse::compute::seeded;
     use crate::muse::inputs::{batch, fit_normalisation};
     use crate::muse::mamba::MambaConfig;
-    use crate::muse::model::{CovarianceBase, Modalities, ModelSpec, MuseConfig, MuseMode};
+    use crate::muse::model::{
+        CovarianceBase, Modalities, ModelSpec, MuseConfig, MuseMode, randomise_final_layers,
+    };
     use crate::muse::scan::kernel::worst_activation_errors;
     use crate::muse::synthetic::mis_scaled_flight;
     use crate::muse::window::{StreamInputs, cut_window};

@@ -511,12 +511,11 @@ impl Trainer {
             rest_grads.accumulate(&self.model, gradients.rest);
         }
         let model = self.model.clone();
-        let model = match &model.mean_head {
-            Some(_) => {
-                self.optimizer_mean
-                    .step(self.options.learning_rate_mean, model, mean_grads.grads())
-            }
-            None => model,
+        let model = if model.mean_head.is_some() {
+            self.optimizer_mean
+                .step(self.options.learning_rate_mean, model, mean_grads.grads())
+        } else {
+            model
         };
         self.model =
             self.optimizer_rest
