@@ -16,11 +16,11 @@
 
 use burn::module::{Module, Param};
 use burn::nn::{Linear, LinearConfig, RmsNorm, RmsNormConfig};
-use burn::tensor::module::linear;
 use burn::tensor::{Device, Distribution, Int, Tensor, s};
 use serde::{Deserialize, Serialize};
 
 use super::conv::causal_conv_silu;
+use super::dense::{dense, linear_tokens};
 use super::scan::selective_scan;
 
 /// Kernel size of the causal depthwise convolution.
@@ -157,19 +157,19 @@ impl MambaBlock {
         // copied out by the kernels, and their backward would write each
         // gradient into a zeroed tensor of both halves.
         let weight = self.in_proj.weight.val();
-        let x = linear(hidden.clone(), weight.clone().slice(s![.., 0..inner]), None);
-        let z = linear(hidden, weight.slice(s![.., inner..2 * inner]), None);
+        let x = linear_tokens(hidden.clone(), weight.clone().slice(s![.., 0..inner]), None);
+        let z = linear_tokens(hidden, weight.slice(s![.., inner..2 * inner]), None);
         let x = causal_conv_silu(x, self.conv_weight.val(), self.conv_bias.val());
-        let parameters = self.x_proj.forward(x.clone());
+        let parameters = dense(&self.x_proj, x.clone());
         let (rank, state) = (self.dt_rank, self.state);
         let dt = parameters.clone().slice(s![.., .., 0..rank]);
         let b = parameters.clone().slice(s![.., .., rank..rank + state]);
         let c = parameters.slice(s![.., .., rank + state..rank + 2 * state]);
         // The scan steps by softplus(delta) (it takes the softplus itself).
-        let delta = self.dt_proj.forward(dt);
+        let delta = dense(&self.dt_proj, dt);
         let a = self.a_log.val().exp().neg();
         let y = selective_scan(x, delta, a, b, c, self.d.val(), z);
-        self.out_proj.forward(y)
+        dense(&self.out_proj, y)
     }
 
     /// `x + mixer(RMSNorm(x))`.

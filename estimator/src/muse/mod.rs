@@ -25,6 +25,7 @@ pub mod conv;
 #[cfg(feature = "wgpu")]
 mod cube_op;
 pub mod dataset;
+mod dense;
 pub mod encoders;
 pub mod evaluation;
 pub mod flight;

@@ -25,6 +25,7 @@ use serde::{Deserialize, Serialize};
 
 use nalgebra::{Matrix6, Vector6};
 
+use super::dense::dense;
 use super::ldl::{LDL_DIM, covariance_from_ldl};
 use super::mamba::{Mamba, MambaConfig};
 use super::window::{
@@ -390,7 +391,7 @@ impl Decoder {
     }
 
     fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        self.output.forward(gelu(self.hidden.forward(x)))
+        dense(&self.output, gelu(dense(&self.hidden, x)))
     }
 }
 
@@ -415,9 +416,11 @@ impl Encoder {
 
     /// `[batch, frames, input]` to tokens `[batch, frames, width]`.
     fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        let encoded = gelu(self.encode.forward(x));
-        self.project_output
-            .forward(gelu(self.project_hidden.forward(encoded)))
+        let encoded = gelu(dense(&self.encode, x));
+        dense(
+            &self.project_output,
+            gelu(dense(&self.project_hidden, encoded)),
+        )
     }
 }
 
