@@ -276,8 +276,8 @@ fn scan_element_body(inputs: &ScanInputs, batch: usize, y: &mut [f32]) {
                 .zip(&delta_u)
                 .zip(y_t.iter_mut())
             {
-                *h = exp_nonpositive(dt * a) * *h + du * b_n;
-                *out += c_n * *h;
+                *h = exp_nonpositive(dt * a).mul_add(*h, du * b_n);
+                *out = c_n.mul_add(*h, *out);
             }
         }
         for (out, z) in y_t.iter_mut().zip(&z[row]) {
@@ -318,22 +318,32 @@ fn element_states(inputs: &ScanInputs, batch: usize, a_by_state: &[f32], history
     } = inputs.shape;
     let ElementInputs { u, delta, b, .. } = inputs.element(batch);
     let step = channels * state;
+    let zeros = vec![0.0f32; step];
     let mut delta_t = vec![0.0f32; channels];
     let mut delta_u = vec![0.0f32; channels];
     for t in 0..length {
         let (done, rest) = history.split_at_mut(t * step);
-        let current = &mut rest[..step];
-        match t {
-            0 => current.fill(0.0),
-            _ => current.copy_from_slice(&done[(t - 1) * step..]),
-        }
+        let previous = match t {
+            0 => &zeros[..],
+            _ => &done[(t - 1) * step..],
+        };
         let row = t * channels..(t + 1) * channels;
         steps(&delta[row.clone()], &u[row], &mut delta_t, &mut delta_u);
-        for (n, h_n) in current.chunks_exact_mut(channels).enumerate() {
+        for (n, (h_n, previous_n)) in rest[..step]
+            .chunks_exact_mut(channels)
+            .zip(previous.chunks_exact(channels))
+            .enumerate()
+        {
             let b_n = b[t * state + n];
             let a_n = &a_by_state[n * channels..(n + 1) * channels];
-            for (((h, a), dt), du) in h_n.iter_mut().zip(a_n).zip(&delta_t).zip(&delta_u) {
-                *h = exp_nonpositive(dt * a) * *h + du * b_n;
+            for ((((h, previous), a), dt), du) in h_n
+                .iter_mut()
+                .zip(previous_n)
+                .zip(a_n)
+                .zip(&delta_t)
+                .zip(&delta_u)
+            {
+                *h = exp_nonpositive(dt * a).mul_add(*previous, du * b_n);
             }
         }
     }
@@ -420,8 +430,8 @@ fn backward_element_body(
     // d loss / d h[t, n, d], carried backwards through the decay.
     let mut grad_h = vec![0.0f32; step];
     let zeros = vec![0.0f32; step];
-    let mut grad_delta_t = vec![0.0f32; channels];
-    let mut grad_u_t = vec![0.0f32; channels];
+    let mut grad_dt_decay = vec![0.0f32; channels];
+    let mut grad_dt_u = vec![0.0f32; channels];
     let mut dt = vec![0.0f32; channels];
     let mut delta_u = vec![0.0f32; channels];
     // d loss / d h[t, n, .] before the decay, for `dB`.
@@ -448,7 +458,7 @@ fn backward_element_body(
                 .iter_mut()
                 .zip(&states[n * channels..(n + 1) * channels])
             {
-                *s += c_n * h;
+                *s = c_n.mul_add(*h, *s);
             }
         }
         // y = s SiLU(z): dL/ds = dL/dy SiLU(z), dL/dz = dL/dy s SiLU'(z),
@@ -465,8 +475,8 @@ fn backward_element_body(
         for ((grad_d, gy), x) in grad_d.iter_mut().zip(&gy).zip(x) {
             *grad_d += gy * x;
         }
-        grad_delta_t.fill(0.0);
-        grad_u_t.fill(0.0);
+        grad_dt_decay.fill(0.0);
+        grad_dt_u.fill(0.0);
         for n in 0..state {
             let span = n * channels..(n + 1) * channels;
             let (b_n, c_n) = (b[t * state + n], c[t * state + n]);
@@ -479,31 +489,34 @@ fn backward_element_body(
             grads.c[t * state + n] = lane_dot(&gy, h);
             for d in 0..channels {
                 // dL/dh[t, n, d]: from later steps and from y[t, d].
-                let g = grad_h_n[d] + gy[d] * c_n;
+                let g = gy[d].mul_add(c_n, grad_h_n[d]);
                 let decay = exp_nonpositive(dt[d] * a_n[d]);
-                let decayed = h_previous[d] * decay;
-                grad_a_n[d] += g * decayed * dt[d];
+                let g_decayed = g * (h_previous[d] * decay);
+                grad_a_n[d] = g_decayed.mul_add(dt[d], grad_a_n[d]);
                 grad_h_n[d] = g * decay;
-                grad_delta_t[d] += g * (decayed * a_n[d] + b_n * x[d]);
-                grad_u_t[d] += g * b_n;
+                // dL/d dt through the decay; through the input it is
+                // u sum_n g B_n = u dL/d(dt u), added once after the states.
+                grad_dt_decay[d] = g_decayed.mul_add(a_n[d], grad_dt_decay[d]);
+                grad_dt_u[d] = g.mul_add(b_n, grad_dt_u[d]);
                 g_n[d] = g;
             }
             grads.b[t * state + n] = lane_dot(&g_n, &delta_u);
         }
         // d softplus(delta) / d delta = sigmoid(delta).
-        for ((grad_delta, sum), raw) in grads.delta[row.clone()]
+        for (((grad_delta, through_decay), (grad_input, x)), raw) in grads.delta[row.clone()]
             .iter_mut()
-            .zip(&grad_delta_t)
+            .zip(&grad_dt_decay)
+            .zip(grad_dt_u.iter().zip(x))
             .zip(raw)
         {
-            *grad_delta = sum * sigmoid(*raw);
+            *grad_delta = x.mul_add(*grad_input, *through_decay) * sigmoid(*raw);
         }
         for ((grad_u, (sum, gy)), (dt, d)) in grads.u[row]
             .iter_mut()
-            .zip(grad_u_t.iter().zip(&gy))
+            .zip(grad_dt_u.iter().zip(&gy))
             .zip(dt.iter().zip(inputs.d))
         {
-            *grad_u = dt * sum + gy * d;
+            *grad_u = dt.mul_add(*sum, gy * d);
         }
     }
     (transpose(&grad_a, channels), grad_d)
