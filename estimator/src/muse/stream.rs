@@ -105,8 +105,7 @@ mod tests {
     use crate::muse::evaluation::EmpiricalCovariances;
     use crate::muse::inputs::fit_normalisation_for;
     use crate::muse::mamba::MambaConfig;
-    use crate::muse::model::randomise_final_layers;
-    use crate::muse::model::{Modalities, ModelSpec, MuseMode};
+    use crate::muse::model::{Modalities, ModelSpec, MuseMode, randomise_final_layers};
     use crate::muse::predict::MuseEstimator;
     use crate::muse::synthetic::mis_scaled_flight;
     use crate::muse::window::{Window, cut_window};

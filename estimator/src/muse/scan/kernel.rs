@@ -307,9 +307,16 @@ fn steps(delta: &[f32], u: &[f32], dt: &mut [f32], dt_u: &mut [f32]) {
 
 /// Every state of one batch element after its step, `history` `[length]
 /// [state][channels]` (state-major, as the forward keeps it): what the
-/// backward recomputes. `a_by_state` is `A` state-major.
+/// backward recomputes. `a_by_state` is `A` state-major; `zeros`, one
+/// step's states of zeros, is the state before the first step.
 #[inline(always)]
-fn element_states(inputs: &ScanInputs, batch: usize, a_by_state: &[f32], history: &mut [f32]) {
+fn element_states(
+    inputs: &ScanInputs,
+    batch: usize,
+    a_by_state: &[f32],
+    zeros: &[f32],
+    history: &mut [f32],
+) {
     let ScanShape {
         length,
         channels,
@@ -318,13 +325,12 @@ fn element_states(inputs: &ScanInputs, batch: usize, a_by_state: &[f32], history
     } = inputs.shape;
     let ElementInputs { u, delta, b, .. } = inputs.element(batch);
     let step = channels * state;
-    let zeros = vec![0.0f32; step];
     let mut delta_t = vec![0.0f32; channels];
     let mut delta_u = vec![0.0f32; channels];
     for t in 0..length {
         let (done, rest) = history.split_at_mut(t * step);
         let previous = match t {
-            0 => &zeros[..],
+            0 => zeros,
             _ => &done[(t - 1) * step..],
         };
         let row = t * channels..(t + 1) * channels;
@@ -423,13 +429,13 @@ fn backward_element_body(
     let ElementInputs { u, delta, b, c, z } = inputs.element(batch);
     let a_by_state = transpose(inputs.a, state);
     let step = channels * state;
-    element_states(inputs, batch, &a_by_state, history);
+    let zeros = vec![0.0f32; step];
+    element_states(inputs, batch, &a_by_state, &zeros, history);
 
     let mut grad_a = vec![0.0f32; step];
     let mut grad_d = vec![0.0f32; channels];
     // d loss / d h[t, n, d], carried backwards through the decay.
     let mut grad_h = vec![0.0f32; step];
-    let zeros = vec![0.0f32; step];
     let mut grad_dt_decay = vec![0.0f32; channels];
     let mut grad_dt_u = vec![0.0f32; channels];
     let mut dt = vec![0.0f32; channels];
