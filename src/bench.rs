@@ -6,24 +6,24 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 
 use burn::tensor::Device;
-use muse_estimator::data::GrayImage;
-use muse_estimator::muse::compute::{ComputeDevice, seeded};
-use muse_estimator::muse::encoders::FeatureEncoders;
-use muse_estimator::muse::encoders::inertial::{INERTIAL_WINDOW_SAMPLES, ImuWindow};
-use muse_estimator::muse::encoders::keypoint::Thumbnail;
-use muse_estimator::muse::inputs::{batch, fit_normalisation};
-use muse_estimator::muse::model::{
+use muse_core::data::GrayImage;
+use muse_estimator::compute::{ComputeDevice, seeded};
+use muse_estimator::network::encoders::FeatureEncoders;
+use muse_estimator::network::encoders::inertial::{INERTIAL_WINDOW_SAMPLES, ImuWindow};
+use muse_estimator::network::encoders::keypoint::Thumbnail;
+use muse_estimator::records::inputs::{batch, fit_normalisation};
+use muse_estimator::network::model::{
     CovarianceBase, Modalities, ModelSpec, MuseConfig, MuseMode, TokenLayout,
 };
-use muse_estimator::muse::predict::MuseEstimator;
-use muse_estimator::muse::scan::kernel::{
+use muse_estimator::inference::predict::MuseEstimator;
+use muse_estimator::kernels::scan::kernel::{
     ScanInputs, ScanShape, selective_scan, selective_scan_backward,
 };
-use muse_estimator::muse::stream::MuseStream;
-use muse_estimator::muse::synthetic::mis_scaled_flight;
-use muse_estimator::muse::train::{TrainOptions, Trainer, windows_of};
-use muse_estimator::muse::window::{StreamInputs, WINDOW_FRAMES, Window};
-use muse_estimator::vio::odometry::{ImuFeed, Vio, VioParams};
+use muse_estimator::inference::stream::MuseStream;
+use muse_estimator::records::synthetic::mis_scaled_flight;
+use muse_estimator::training::train::{TrainOptions, Trainer, windows_of};
+use muse_estimator::records::window::{StreamInputs, WINDOW_FRAMES, Window};
+use muse_vio::odometry::{ImuFeed, Vio, VioParams};
 use muse_scenarios::generate::generate;
 use muse_scenarios::runner::vio_calibration;
 use muse_scenarios::scenario::Scenario;

@@ -13,8 +13,8 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use muse_estimator::formats::image::write_gray_png;
-use muse_estimator::muse::compute::ComputeDevice;
+use muse_core::formats::image::write_gray_png;
+use muse_estimator::compute::ComputeDevice;
 use muse_scenarios::generate::generate;
 use muse_scenarios::render::{render_frame, side_by_side};
 use muse_scenarios::scenario::{BUILTIN, DEFAULT_SCENARIO, Scenario, builtin};

@@ -8,15 +8,15 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
-use muse_estimator::data::PoseStamped;
-use muse_estimator::formats::covariance::{
+use muse_core::data::PoseStamped;
+use muse_core::formats::covariance::{
     PoseCovariance, read_covariance_csv, write_covariance_csv,
 };
-use muse_estimator::formats::trajectory_file::read_trajectory;
-use muse_estimator::formats::tum::write_tum;
-use muse_estimator::metrics::evaluation::{Evaluation, EvaluationOptions, evaluate};
-use muse_estimator::vio::dataset::{load_euroc, run_vio};
-use muse_estimator::vio::odometry::{VioEstimate, VioParams};
+use muse_core::formats::trajectory_file::read_trajectory;
+use muse_core::formats::tum::write_tum;
+use muse_core::metrics::evaluation::{Evaluation, EvaluationOptions, evaluate};
+use muse_vio::dataset::{load_euroc, run_vio};
+use muse_vio::odometry::{VioEstimate, VioParams};
 
 #[derive(Args)]
 pub struct VioArgs {

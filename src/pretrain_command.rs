@@ -9,20 +9,20 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use muse_estimator::muse::compute::seeded;
-use muse_estimator::muse::encoders::inertial::{
+use muse_estimator::compute::seeded;
+use muse_estimator::network::encoders::inertial::{
     InertialEncoder, VelocitySample, mean_velocity_error,
 };
-use muse_estimator::muse::encoders::keypoint::{
+use muse_estimator::network::encoders::keypoint::{
     KeypointEncoder, KeypointLabeller, KeypointLabels, Thumbnail, prior_cross_entropy,
 };
-use muse_estimator::muse::encoders::pretrain::{
+use muse_estimator::network::encoders::pretrain::{
     PretrainOptions, PretrainProgress, PretrainReport, fit,
 };
-use muse_estimator::muse::encoders::samples::{RunSamples, keypoint_samples, velocity_samples};
-use muse_estimator::muse::encoders::{INERTIAL_WEIGHTS, KEYPOINT_WEIGHTS, save_weights};
-use muse_estimator::muse::train::split_by_name;
-use muse_estimator::vio::frontend::FrontendParams;
+use muse_estimator::network::encoders::samples::{RunSamples, keypoint_samples, velocity_samples};
+use muse_estimator::network::encoders::{INERTIAL_WEIGHTS, KEYPOINT_WEIGHTS, save_weights};
+use muse_estimator::training::train::split_by_name;
+use muse_vio::frontend::FrontendParams;
 
 use crate::odometry::write_atomically;
 

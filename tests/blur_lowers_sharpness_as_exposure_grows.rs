@@ -10,7 +10,7 @@ mod common;
 use nalgebra::{UnitQuaternion, Vector3};
 
 use common::{Camera, laplacian_variance};
-use muse_estimator::lie::SE3;
+use muse_core::lie::SE3;
 
 const FRAME_NS: i64 = 1_000_000_000;
 

@@ -6,10 +6,10 @@
 
 mod common;
 
-use muse_estimator::formats::euroc::{EurocCamera, EurocPaths, read_camera_csv};
-use muse_estimator::formats::faults::read_faults_csv;
-use muse_estimator::formats::image::read_gray_png;
-use muse_estimator::formats::yaml::read_sensor_yaml;
+use muse_core::formats::euroc::{EurocCamera, EurocPaths, read_camera_csv};
+use muse_core::formats::faults::read_faults_csv;
+use muse_core::formats::image::read_gray_png;
+use muse_core::formats::yaml::read_sensor_yaml;
 use muse_scenarios::generate::generate;
 use muse_scenarios::scenario::Scenario;
 

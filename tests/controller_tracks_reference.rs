@@ -18,7 +18,7 @@ fn assert_tracks(name: &str, duration_s: Option<f64>) -> Recording {
     let groundtruth: Vec<_> = recording
         .groundtruth
         .iter()
-        .map(|s| muse_estimator::data::PoseStamped {
+        .map(|s| muse_core::data::PoseStamped {
             timestamp_ns: s.timestamp_ns,
             world_from_body: s.world_from_body,
         })

@@ -20,18 +20,18 @@ fn default_scenario_writes_a_euroc_dataset_readable_back() {
     ]);
     assert!(output.status.success(), "{}", text(&output));
     assert!(text(&output).contains("tracking RMSE"), "{}", text(&output));
-    let paths = muse_estimator::formats::euroc::EurocPaths::new(&out);
-    let imu = muse_estimator::formats::euroc::read_imu_csv(paths.imu_csv()).unwrap();
+    let paths = muse_core::formats::euroc::EurocPaths::new(&out);
+    let imu = muse_core::formats::euroc::read_imu_csv(paths.imu_csv()).unwrap();
     let truth =
-        muse_estimator::formats::euroc::read_groundtruth_csv(paths.groundtruth_csv()).unwrap();
+        muse_core::formats::euroc::read_groundtruth_csv(paths.groundtruth_csv()).unwrap();
     assert_eq!(imu.len(), 600);
     assert_eq!(truth.len(), 600);
-    let tum = muse_estimator::formats::tum::read_tum(out.join("groundtruth.tum")).unwrap();
+    let tum = muse_core::formats::tum::read_tum(out.join("groundtruth.tum")).unwrap();
     assert_eq!(tum.len(), 600);
-    let yaml = muse_estimator::formats::yaml::read_kalibr_imu_yaml(out.join("imu.yaml")).unwrap();
+    let yaml = muse_core::formats::yaml::read_kalibr_imu_yaml(out.join("imu.yaml")).unwrap();
     assert_eq!(yaml.update_rate_hz, 200.0);
-    let frames = muse_estimator::formats::euroc::read_camera_csv(
-        paths.camera_csv(muse_estimator::formats::euroc::EurocCamera::Cam1),
+    let frames = muse_core::formats::euroc::read_camera_csv(
+        paths.camera_csv(muse_core::formats::euroc::EurocCamera::Cam1),
     )
     .unwrap();
     assert_eq!(frames.len(), 60, "three seconds of stereo at 20 Hz");
@@ -141,7 +141,7 @@ fn render_writes_both_eyes_side_by_side() {
         out.to_str().unwrap(),
     ]);
     assert!(output.status.success(), "{}", text(&output));
-    let image = muse_estimator::formats::image::read_gray_png(&out).unwrap();
+    let image = muse_core::formats::image::read_gray_png(&out).unwrap();
     assert_eq!((image.width, image.height), (2 * 376, 240));
     let mean = image.pixels.iter().map(|&p| p as f64).sum::<f64>() / image.pixels.len() as f64;
     assert!(

@@ -5,7 +5,7 @@
 mod common;
 
 use common::{Camera, mean_intensity};
-use muse_estimator::lie::SE3;
+use muse_core::lie::SE3;
 
 const S: i64 = 1_000_000_000;
 

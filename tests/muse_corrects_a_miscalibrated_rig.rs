@@ -10,7 +10,7 @@
 mod common;
 
 use common::{rmse_ratio, score};
-use muse_estimator::muse::evaluation::{evaluation_chunks, markdown_table, score_methods};
+use muse_estimator::inference::evaluation::{evaluation_chunks, markdown_table, score_methods};
 
 const MODEL: &str = "models/muse-miscalibrated-rig";
 const RAW: &str = "raw VIO + filter covariance";

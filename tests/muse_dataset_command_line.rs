@@ -7,9 +7,9 @@ mod common;
 
 use common::{muse, text};
 
-use muse_estimator::muse::dataset::{read_dataset, read_manifest};
-use muse_estimator::muse::encoders::FeatureEncoders;
-use muse_estimator::muse::flight::IMU_CHANNELS;
+use muse_estimator::records::dataset::{read_dataset, read_manifest};
+use muse_estimator::network::encoders::FeatureEncoders;
+use muse_estimator::records::flight::IMU_CHANNELS;
 
 const DURATION_S: f64 = 6.0;
 const LIGHTING_NS: std::ops::Range<i64> = 3_000_000_000..4_000_000_000;

@@ -11,8 +11,8 @@ mod common;
 use std::path::Path;
 
 use common::{muse, text};
-use muse_estimator::formats::covariance::read_covariance_csv;
-use muse_estimator::formats::tum::read_tum;
+use muse_core::formats::covariance::read_covariance_csv;
+use muse_core::formats::tum::read_tum;
 
 fn model() -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("models/muse-default")

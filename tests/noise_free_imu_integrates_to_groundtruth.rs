@@ -4,8 +4,8 @@
 
 mod common;
 
-use muse_estimator::data::ImuNoise;
-use muse_estimator::inertial::{NavState, propagate};
+use muse_core::data::ImuNoise;
+use muse_core::inertial::{NavState, propagate};
 
 const DURATION_S: f64 = 10.0;
 const MAX_ERROR_M: f64 = 0.01;

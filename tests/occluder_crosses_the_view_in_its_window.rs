@@ -4,7 +4,7 @@
 mod common;
 
 use common::Camera;
-use muse_estimator::lie::SE3;
+use muse_core::lie::SE3;
 
 fn hover(_t_ns: i64) -> SE3 {
     SE3::translation(0.0, 0.0, 1.5)

@@ -7,8 +7,8 @@ mod common;
 
 use common::{muse, text};
 
-use muse_estimator::muse::encoders::FeatureEncoders;
-use muse_estimator::muse::encoders::pretrain::PretrainReport;
+use muse_estimator::network::encoders::FeatureEncoders;
+use muse_estimator::network::encoders::pretrain::PretrainReport;
 
 /// A short circle at a fixed speed and heading, so that the body-frame
 /// velocity turns with the centripetal acceleration; `seed` and `radius`

@@ -14,13 +14,13 @@ mod common;
 
 use nalgebra::{Point3, Vector3};
 
-use muse_estimator::data::GrayImage;
-use muse_estimator::formats::euroc::{
+use muse_core::data::GrayImage;
+use muse_core::formats::euroc::{
     EurocCamera, EurocPaths, read_camera_csv, read_groundtruth_csv,
 };
-use muse_estimator::formats::image::read_gray_png;
-use muse_estimator::formats::yaml::{SensorDetails, read_sensor_yaml};
-use muse_estimator::lie::SE3;
+use muse_core::formats::image::read_gray_png;
+use muse_core::formats::yaml::{SensorDetails, read_sensor_yaml};
+use muse_core::lie::SE3;
 use muse_scenarios::generate::generate;
 use muse_scenarios::scenario::Scenario;
 use muse_sim::faults::FaultInjector;

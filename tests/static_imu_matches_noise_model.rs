@@ -7,8 +7,8 @@ mod common;
 
 use nalgebra::Vector3;
 
-use muse_estimator::inertial::GRAVITY_M_S2;
-use muse_estimator::metrics::allan::white_noise_density;
+use muse_core::inertial::GRAVITY_M_S2;
+use muse_core::metrics::allan::white_noise_density;
 
 /// Flight length: 40 000 samples at 200 Hz put the Allan estimate's
 /// relative standard error near 1 %, far inside the 10 % bound.

@@ -8,7 +8,7 @@ mod common;
 use std::path::Path;
 
 use common::{muse, text};
-use muse_estimator::formats::faults::read_faults_csv;
+use muse_core::formats::faults::read_faults_csv;
 
 /// Two runs of 4 s, the second with a lighting blackout.
 const TINY: &str = r#"name = "tiny"

@@ -10,8 +10,8 @@ use std::path::Path;
 
 use common::{muse, text};
 
-use muse_estimator::formats::covariance::read_covariance_csv;
-use muse_estimator::formats::tum::read_tum;
+use muse_core::formats::covariance::read_covariance_csv;
+use muse_core::formats::tum::read_tum;
 
 /// `muse generate --scenario SCENARIO --duration DURATION_S --out OUT`,
 /// which must succeed.

@@ -10,9 +10,9 @@ mod common;
 
 use std::sync::OnceLock;
 
-use muse_estimator::data::PoseStamped;
-use muse_estimator::metrics::nees::{nees, pose_error, reference_at_estimate_origin};
-use muse_estimator::vio::odometry::VioParams;
+use muse_core::data::PoseStamped;
+use muse_core::metrics::nees::{nees, pose_error, reference_at_estimate_origin};
+use muse_vio::odometry::VioParams;
 use muse_scenarios::runner::{VioRun, run_vio};
 use muse_scenarios::scenario::Scenario;
 

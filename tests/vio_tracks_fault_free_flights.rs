@@ -4,8 +4,8 @@
 
 mod common;
 
-use muse_estimator::metrics::evaluation::{EvaluationOptions, evaluate};
-use muse_estimator::vio::odometry::VioParams;
+use muse_core::metrics::evaluation::{EvaluationOptions, evaluate};
+use muse_vio::odometry::VioParams;
 use muse_scenarios::runner::run_vio;
 
 /// Flight length, seconds.

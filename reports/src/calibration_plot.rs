@@ -8,7 +8,7 @@ use std::path::Path;
 
 use plotters::prelude::*;
 
-use muse_estimator::metrics::uncertainty::CalibrationBin;
+use muse_core::metrics::uncertainty::CalibrationBin;
 
 use crate::{COLORS, PlotError};
 

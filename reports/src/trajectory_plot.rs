@@ -5,7 +5,7 @@ use std::path::Path;
 
 use plotters::prelude::*;
 
-use muse_estimator::data::PoseStamped;
+use muse_core::data::PoseStamped;
 
 use crate::{COLORS, PlotError};
 
@@ -147,7 +147,7 @@ fn equal_aspect(x: (f64, f64), y: (f64, f64)) -> ((f64, f64), (f64, f64)) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use muse_estimator::lie::SE3;
+    use muse_core::lie::SE3;
 
     fn circle(n: usize, radius: f64) -> Vec<PoseStamped> {
         (0..n)

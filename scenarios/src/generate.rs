@@ -7,8 +7,8 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use muse_estimator::data::{GroundTruthState, ImuSample, PoseStamped};
-use muse_estimator::lie::SE3;
+use muse_core::data::{GroundTruthState, ImuSample, PoseStamped};
+use muse_core::lie::SE3;
 use muse_reports::trajectory_plot::{Series, write_trajectory_svg};
 use muse_sim::camera::StereoImages;
 use muse_sim::faults::{FaultError, FaultInjector};

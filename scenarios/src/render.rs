@@ -1,6 +1,6 @@
 //! `muse render`: one stereo frame of a scenario, for a person to look at.
 
-use muse_estimator::data::{GrayImage, GroundTruthState, ImuSample, PoseStamped};
+use muse_core::data::{GrayImage, GroundTruthState, ImuSample, PoseStamped};
 use muse_sim::camera::{CameraPipelineError, StereoCamera, StereoImages};
 use muse_sim::faults::{FaultError, FaultInjector};
 use muse_sim::flight::{FlightError, Recorder, fly_for};

@@ -4,9 +4,9 @@
 //! dataset of the flight would state (with any extrinsic-error fault in
 //! it), as it would from the `sensor.yaml` files.
 
-use muse_estimator::data::{GroundTruthState, ImuSample, PoseStamped};
-use muse_estimator::vio::camera_model::{CameraModel, StereoRig};
-use muse_estimator::vio::odometry::{Vio, VioCalibration, VioError, VioEstimate, VioParams};
+use muse_core::data::{GroundTruthState, ImuSample, PoseStamped};
+use muse_vio::camera_model::{CameraModel, StereoRig};
+use muse_vio::odometry::{Vio, VioCalibration, VioError, VioEstimate, VioParams};
 use muse_sim::camera::StereoImages;
 use muse_sim::faults::FaultError;
 use muse_sim::flight::{FlightError, FlightSpec, Recorder, fly};

@@ -31,8 +31,8 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use muse_estimator::formats::FormatError;
-use muse_estimator::formats::tum::read_tum;
+use muse_core::formats::FormatError;
+use muse_core::formats::tum::read_tum;
 use muse_sim::camera::rig::CameraSpec;
 use muse_sim::control::geometric::ControllerGains;
 use muse_sim::dynamics::arena::{Arena, ArenaError, ArenaSpec};

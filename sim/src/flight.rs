@@ -16,8 +16,8 @@ use crate::faults::{FaultError, FaultInjector, FaultSchedule};
 use crate::imu::{ImuModel, ImuSpec};
 use crate::render::LightingSpec;
 use crate::trajectory::{FlatState, Trajectory};
-use muse_estimator::data::{GroundTruthState, ImuSample, PoseStamped};
-use muse_estimator::lie::SE3;
+use muse_core::data::{GroundTruthState, ImuSample, PoseStamped};
+use muse_core::lie::SE3;
 
 /// Nanoseconds per second.
 const NS_PER_S: i64 = 1_000_000_000;

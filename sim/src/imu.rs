@@ -18,8 +18,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::dynamics::GRAVITY_M_S2;
 use crate::dynamics::world::StepKinematics;
-use muse_estimator::data::{ImuNoise, ImuSample};
-use muse_estimator::lie::SE3;
+use muse_core::data::{ImuNoise, ImuSample};
+use muse_core::lie::SE3;
 
 /// Scenario parameters of the IMU.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -22,20 +22,20 @@ use std::path::{Path, PathBuf};
 use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
 use std::thread::JoinHandle;
 
-use muse_estimator::data::{GroundTruthState, ImuSample, PoseStamped};
-use muse_estimator::formats::FormatError;
-use muse_estimator::formats::euroc::{
+use muse_core::data::{GroundTruthState, ImuSample, PoseStamped};
+use muse_core::formats::FormatError;
+use muse_core::formats::euroc::{
     CameraCsvWriter, EurocCamera, EurocPaths, GroundTruthCsvWriter, ImuCsvWriter,
     euroc_image_filename,
 };
-use muse_estimator::formats::faults::{FaultRecord, write_faults_csv};
-use muse_estimator::formats::image::write_gray_png;
-use muse_estimator::formats::tum::TumWriter;
-use muse_estimator::formats::yaml::{
+use muse_core::formats::faults::{FaultRecord, write_faults_csv};
+use muse_core::formats::image::write_gray_png;
+use muse_core::formats::tum::TumWriter;
+use muse_core::formats::yaml::{
     CameraCalibration, KalibrImuYaml, SensorDetails, SensorYaml, write_kalibr_imu_yaml,
     write_sensor_yaml,
 };
-use muse_estimator::lie::SE3;
+use muse_core::lie::SE3;
 
 use crate::camera::StereoImages;
 use crate::flight::Recorder;

@@ -4,12 +4,12 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use muse_estimator::muse::encoders::FeatureEncoders;
-use muse_estimator::muse::evaluation::{EmpiricalCovariances, MethodScore};
-use muse_estimator::muse::flight::{FlightRecord, load_flight};
-use muse_estimator::muse::predict::MuseEstimator;
-use muse_estimator::muse::train::{ModelDir, read_json};
-use muse_estimator::vio::odometry::VioParams;
+use muse_estimator::network::encoders::FeatureEncoders;
+use muse_estimator::inference::evaluation::{EmpiricalCovariances, MethodScore};
+use muse_estimator::records::flight::{FlightRecord, load_flight};
+use muse_estimator::inference::predict::MuseEstimator;
+use muse_estimator::training::train::{ModelDir, read_json};
+use muse_vio::odometry::VioParams;
 use muse_scenarios::generate::generate;
 use muse_scenarios::suite::Suite;
 
@@ -64,7 +64,7 @@ pub fn fly_in_memory(scenario: &Scenario) -> Recording {
 pub struct Camera {
     pub camera: muse_sim::camera::StereoCamera,
     pub faults: muse_sim::faults::FaultInjector,
-    pub body_from_cam0: muse_estimator::lie::SE3,
+    pub body_from_cam0: muse_core::lie::SE3,
 }
 
 impl Camera {
@@ -100,7 +100,7 @@ impl Camera {
     pub fn fly(
         &mut self,
         until_ns: i64,
-        world_from_body: impl Fn(i64) -> muse_estimator::lie::SE3,
+        world_from_body: impl Fn(i64) -> muse_core::lie::SE3,
     ) {
         for t in (0..=until_ns).step_by(1_000_000) {
             self.camera.push_pose(t, world_from_body(t));
@@ -113,7 +113,7 @@ impl Camera {
         &mut self,
         index: u64,
         t_ns: i64,
-        world_from_body: &dyn Fn(i64) -> muse_estimator::lie::SE3,
+        world_from_body: &dyn Fn(i64) -> muse_core::lie::SE3,
     ) -> muse_sim::camera::StereoImages {
         let body_from_cam0 = self.body_from_cam0;
         let planned = |t: i64| world_from_body(t) * body_from_cam0;
@@ -124,13 +124,13 @@ impl Camera {
 }
 
 /// Mean intensity of an image, DN.
-pub fn mean_intensity(image: &muse_estimator::data::GrayImage) -> f64 {
+pub fn mean_intensity(image: &muse_core::data::GrayImage) -> f64 {
     image.pixels.iter().map(|&p| p as f64).sum::<f64>() / image.pixels.len() as f64
 }
 
 /// Variance of the 4-neighbour Laplacian over the interior: the usual
 /// focus (sharpness) measure.
-pub fn laplacian_variance(image: &muse_estimator::data::GrayImage) -> f64 {
+pub fn laplacian_variance(image: &muse_core::data::GrayImage) -> f64 {
     let (w, h) = (image.width as usize, image.height as usize);
     let at = |u: usize, v: usize| image.pixels[v * w + u] as f64;
     let values: Vec<f64> = (1..h - 1)

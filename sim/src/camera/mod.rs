@@ -13,8 +13,8 @@ pub mod sensor;
 
 use std::collections::VecDeque;
 
-use muse_estimator::data::GrayImage;
-use muse_estimator::lie::{SE3, so3};
+use muse_core::data::GrayImage;
+use muse_core::lie::{SE3, so3};
 
 use self::distortion::DistortionMap;
 use self::rig::CameraSpec;

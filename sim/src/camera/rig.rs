@@ -10,8 +10,8 @@ use nalgebra::{UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::render::PinholeCamera;
-use muse_estimator::formats::yaml::CameraCalibration;
-use muse_estimator::lie::SE3;
+use muse_core::formats::yaml::CameraCalibration;
+use muse_core::lie::SE3;
 
 /// Scenario parameters of the stereo camera (`[camera]`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -21,8 +21,8 @@
 
 use super::rig::CameraSpec;
 use crate::render::RadianceImage;
-use muse_estimator::data::GrayImage;
-use muse_estimator::muse::simd::{Simd, with_simd};
+use muse_core::data::GrayImage;
+use muse_core::simd::{Simd, with_simd};
 
 /// Scale of the Irwin-Hall sum of four bytes to unit variance:
 /// `1 / sqrt(4 * (256^2 - 1) / 12)`.

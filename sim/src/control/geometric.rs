@@ -19,7 +19,7 @@ use crate::dynamics::GRAVITY_M_S2;
 use crate::dynamics::vehicle::VehicleParams;
 use crate::dynamics::world::BodyState;
 use crate::trajectory::FlatState;
-use muse_estimator::lie::SE3;
+use muse_core::lie::SE3;
 
 /// Controller gains as closed-loop bandwidths; the gain matrices follow from
 /// the vehicle's mass and inertia (`k_x = m w^2`, `k_v = 2 zeta m w`,

@@ -5,4 +5,4 @@ pub mod arena;
 pub mod vehicle;
 pub mod world;
 
-pub use muse_estimator::inertial::GRAVITY_M_S2;
+pub use muse_core::inertial::GRAVITY_M_S2;

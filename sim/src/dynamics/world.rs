@@ -13,7 +13,7 @@ use rapier3d_f64::prelude::{
 use super::GRAVITY_M_S2;
 use super::arena::Arena;
 use super::vehicle::{Motors, VehicleParams};
-use muse_estimator::lie::{SE3, so3};
+use muse_core::lie::{SE3, so3};
 
 /// Kinematic state of the vehicle body at one instant.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -8,8 +8,8 @@ use rand_chacha::ChaCha12Rng;
 
 use super::kinds::{NOMINAL_ACCEL_RANGE_M_S2, NOMINAL_GYRO_RANGE_RAD_S};
 use super::{Fault, FaultEffect, FaultError, FaultSchedule, NS_PER_S, Occluder};
-use muse_estimator::data::ImuSample;
-use muse_estimator::lie::SE3;
+use muse_core::data::ImuSample;
+use muse_core::lie::SE3;
 
 /// The ChaCha stream of IMU dropout draws (the IMU's noise uses stream 1).
 const IMU_DROPOUT_STREAM: u64 = 2;

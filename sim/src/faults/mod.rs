@@ -58,8 +58,8 @@ mod kinds;
 mod occluder;
 mod wire;
 
-use muse_estimator::formats::faults::FaultRecord;
-use muse_estimator::lie::SE3;
+use muse_core::formats::faults::FaultRecord;
+use muse_core::lie::SE3;
 
 pub use injector::{CameraEffects, FaultInjector, ImuEffects};
 pub use kinds::{

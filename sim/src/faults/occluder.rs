@@ -3,7 +3,7 @@
 use nalgebra::{Rotation3, UnitQuaternion, Vector2, Vector3};
 
 use super::kinds::OccluderParams;
-use muse_estimator::lie::SE3;
+use muse_core::lie::SE3;
 
 /// A horizontal direction shorter than this is taken as none (a camera
 /// looking straight up or down has no horizontal viewing direction).

@@ -483,7 +483,7 @@ fn records_of_every_kind_round_trip_through_faults_csv() {
     assert_eq!(records.len(), 10);
     let dir = tempfile::tempdir().expect("a scratch folder");
     let path = dir.path().join("faults.csv");
-    muse_estimator::formats::faults::write_faults_csv(&path, &records).expect("writes");
-    let read = muse_estimator::formats::faults::read_faults_csv(&path).expect("reads");
+    muse_core::formats::faults::write_faults_csv(&path, &records).expect("writes");
+    let read = muse_core::formats::faults::read_faults_csv(&path).expect("reads");
     assert_eq!(read, records);
 }

@@ -3,7 +3,7 @@
 
 use std::time::Instant;
 
-use muse_estimator::lie::SE3;
+use muse_core::lie::SE3;
 use nalgebra::{Point3, Translation3, Vector3};
 
 use super::lighting::{LightGains, LightingSpec};

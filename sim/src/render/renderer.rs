@@ -14,7 +14,7 @@ use std::sync::mpsc;
 
 use bytemuck::{Pod, Zeroable};
 use half::slice::{HalfBitsSliceExt, HalfFloatSliceExt};
-use muse_estimator::lie::SE3;
+use muse_core::lie::SE3;
 use nalgebra::Matrix4;
 
 use super::lighting::{LightGains, LightingSpec};

@@ -4,7 +4,7 @@
 
 use std::sync::{LazyLock, Mutex, MutexGuard};
 
-use muse_estimator::lie::SE3;
+use muse_core::lie::SE3;
 use nalgebra::{Point3, Translation3, UnitQuaternion, Vector3};
 
 use super::scene::{box_quads, build_scene};

@@ -1,7 +1,7 @@
 //! The camera and what one rendered image sees: a pinhole model, the poses
 //! across its exposure, and the moving boxes drawn with the scene.
 
-use muse_estimator::lie::SE3;
+use muse_core::lie::SE3;
 use nalgebra::{Matrix4, Point3, Vector3};
 use serde::{Deserialize, Serialize};
 

@@ -3,7 +3,7 @@
 
 use std::f64::consts::TAU;
 
-use muse_estimator::data::PoseStamped;
+use muse_core::data::PoseStamped;
 use nalgebra::{UnitQuaternion, Vector1, Vector3};
 use serde::{Deserialize, Serialize};
 
@@ -436,8 +436,8 @@ mod tests {
     use std::f64::consts::PI;
     use std::time::Instant;
 
-    use muse_estimator::formats::tum::read_tum;
-    use muse_estimator::lie::SE3;
+    use muse_core::formats::tum::read_tum;
+    use muse_core::lie::SE3;
     use nalgebra::{Translation3, UnitQuaternion};
 
     use super::*;
