@@ -192,7 +192,7 @@ mod tests {
 
     #[test]
     fn imu_noise_table_fills_missing_keys_with_defaults() {
-        let noise: ImuNoise = serde_yaml::from_str("gyro_noise_density: 0.5\n")
+        let noise: ImuNoise = yaml_serde::from_str("gyro_noise_density: 0.5\n")
             .expect("a table with one known key parses");
         assert_eq!(
             noise,
@@ -205,7 +205,7 @@ mod tests {
 
     #[test]
     fn imu_noise_table_rejects_unknown_keys() {
-        let result = serde_yaml::from_str::<ImuNoise>("gyro_noise_densty: 0.5\n");
+        let result = yaml_serde::from_str::<ImuNoise>("gyro_noise_densty: 0.5\n");
         let message = result.expect_err("a misspelt key is refused").to_string();
         assert!(message.contains("gyro_noise_densty"), "{message}");
     }

@@ -227,7 +227,7 @@ pub enum FormatErrorKind {
     #[error("no data rows before the end of the file, expected at least one")]
     NoRows,
     /// A YAML file does not parse, lacks a required key, or holds a value
-    /// out of range; the message names the key (serde_yaml's path, e.g.
+    /// out of range; the message names the key (yaml_serde's path, e.g.
     /// `T_BS.data`).
     #[error("{message}")]
     Yaml {

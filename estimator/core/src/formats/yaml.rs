@@ -2,14 +2,18 @@
 //! and Kalibr's `imu.yaml` (the IMU file `kalibr_calibrate_imu_camera`
 //! takes).
 //!
-//! Reading goes through serde_yaml, so every error carries the line and
-//! column serde_yaml reports, and the key path (`T_BS.data`). Range checks
-//! (a rigid `T_BS`, positive rates, non-negative noise, positive focal
-//! lengths) run inside deserialisation so that their errors point at the
-//! offending value too. Keys this crate does not use are ignored, as datasets
-//! in these layouts carry their own. Writing lays the file out as the real
-//! files are laid out, comments and units included, with floats in Rust's
-//! shortest round-trip form.
+//! Reading goes through yaml_serde, so every error carries the line and
+//! column it reports, and the key path (`T_BS.data`). yaml_serde is the YAML
+//! Organization's continuation of David Tolnay's archived YAML crate, on the
+//! same c2rust port of libyaml, so its messages, locations, key paths and
+//! quoting of written strings are unchanged; serde-saphyr keeps the line and
+//! column but names no key path, words its messages its own way and pulls in
+//! about ten more crates. Range checks (a rigid `T_BS`, positive rates,
+//! non-negative noise, positive focal lengths) run inside deserialisation so
+//! that their errors point at the offending value too. Keys this crate does
+//! not use are ignored, as datasets in these layouts carry their own. Writing
+//! lays the file out as the real files are laid out, comments and units
+//! included, with floats in Rust's shortest round-trip form.
 
 use std::fmt;
 use std::marker::PhantomData;
@@ -176,11 +180,11 @@ fn write_text(path: &Path, text: &str) -> Result<(), FormatError> {
 }
 
 fn parse<T: DeserializeOwned>(path: &Path, text: &str) -> Result<T, FormatError> {
-    serde_yaml::from_str(text).map_err(|error| {
+    yaml_serde::from_str(text).map_err(|error| {
         let location = error.location();
         let mut message = error.to_string();
         // The location goes in front, as `path:line:column:`; drop the copy
-        // serde_yaml appends.
+        // yaml_serde appends.
         if let Some(location) = &location {
             let suffix = format!(" at line {} column {}", location.line(), location.column());
             message = message.replacen(&suffix, "", 1);
@@ -319,7 +323,7 @@ impl NumberRule for Four {
 }
 
 /// A YAML number that satisfies `R`. The rule runs inside the visitor, so
-/// serde_yaml marks a violation with the number's own line and column.
+/// yaml_serde marks a violation with the number's own line and column.
 struct Checked<R>(f64, PhantomData<R>);
 
 impl<'de, R: NumberRule> Deserialize<'de> for Checked<R> {
@@ -529,7 +533,7 @@ fn checked_number<R: NumberRule>(key: &'static str, value: f64) -> Result<f64, R
 
 /// `text` as a YAML scalar that reads back as the same string.
 fn yaml_string(key: &'static str, text: &str) -> Result<String, Refused> {
-    serde_yaml::to_string(text)
+    yaml_serde::to_string(text)
         .map(|yaml| yaml.trim_end_matches('\n').to_owned())
         .map_err(|e| Refused {
             key,
