@@ -6,11 +6,13 @@ mod odometry;
 mod pretrain_command;
 mod suite_command;
 
+use std::ffi::OsString;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{Context, Result, bail};
-use clap::{Args, Parser, Subcommand};
+use clap::error::ErrorKind;
+use clap::{Args, CommandFactory, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use muse_core::formats::image::write_gray_png;
@@ -68,9 +70,18 @@ enum Command {
     /// Run the toy stereo VIO over an EuRoC ASL folder: a TUM trajectory
     /// and, with --cov, each pose's covariance.
     Vio(odometry::VioArgs),
-    /// Judge an estimated trajectory against a reference: ATE, RPE and,
+    /// Score an estimated trajectory against ground truth: ATE, RPE and,
     /// with covariances, NEES.
-    Evaluate(odometry::EvaluateArgs),
+    Score(odometry::ScoreArgs),
+    /// The old name of `score`, too close to `eval`: refused with a hint
+    /// for one release, whatever follows it.
+    #[command(hide = true, disable_help_flag = true)]
+    Evaluate {
+        /// Everything after `evaluate`, echoed in the hint as `muse score`'s
+        /// arguments.
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true, num_args = 0..)]
+        args: Vec<OsString>,
+    },
     /// Build a MUSE training dataset from run folders: the VIO over each
     /// run, frame records with ground truth, image statistics, IMU slots
     /// and fault flags, written as safetensors files and a JSON manifest.
@@ -219,6 +230,40 @@ enum BenchTarget {
     },
 }
 
+/// Refuses `muse evaluate ARGS` as clap refuses a usage error (exit code
+/// 2), naming the command it became and the one it is easily taken for,
+/// with the command line to run instead.
+fn refuse_evaluate(args: &[OsString]) -> ! {
+    let command_line: Vec<String> = ["muse", "score"]
+        .into_iter()
+        .map(String::from)
+        .chain(args.iter().map(|arg| shell_word(&arg.to_string_lossy())))
+        .collect();
+    Cli::command()
+        .error(
+            ErrorKind::InvalidSubcommand,
+            format!(
+                "`muse evaluate` was renamed `muse score` (score a trajectory against ground truth); `muse eval` runs a MUSE model\n\n  tip: {}",
+                command_line.join(" ")
+            ),
+        )
+        .exit()
+}
+
+/// `word` as a POSIX shell reads it back: as it is when it has no special
+/// characters, else in single quotes.
+fn shell_word(word: &str) -> String {
+    let plain = !word.is_empty()
+        && word
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || "-_./,:=+@%".contains(c));
+    if plain {
+        word.to_string()
+    } else {
+        format!("'{}'", word.replace('\'', r"'\''"))
+    }
+}
+
 /// Reads a scenario given as a file path or a built-in name.
 fn load_scenario(arg: Option<&str>) -> Result<Scenario> {
     let name = arg.unwrap_or(DEFAULT_SCENARIO);
@@ -304,7 +349,8 @@ fn main() -> ExitCode {
         Command::Render(args) => run_render(args),
         Command::Suite(args) => suite_command::run_suite_command(args),
         Command::Vio(args) => odometry::run_vio_command(args),
-        Command::Evaluate(args) => odometry::run_evaluate_command(args),
+        Command::Score(args) => odometry::run_score_command(args),
+        Command::Evaluate { args } => refuse_evaluate(args),
         Command::Dataset(args) => learning::run_dataset_command(args),
         Command::Pretrain(args) => pretrain_command::run_pretrain_command(args),
         Command::Train(args) => learning::run_train_command(args),

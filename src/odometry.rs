@@ -1,5 +1,5 @@
-//! `muse vio` and `muse evaluate`: the toy VIO over a dataset folder, and
-//! an estimated trajectory judged against its reference.
+//! `muse vio` and `muse score`: the toy VIO over a dataset folder, and
+//! an estimated trajectory scored against its reference.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -37,8 +37,10 @@ pub struct VioArgs {
     params: Option<PathBuf>,
 }
 
+/// `muse score`'s flags: the two trajectories, the estimate's covariances,
+/// and how poses are associated and compared.
 #[derive(Args)]
-pub struct EvaluateArgs {
+pub struct ScoreArgs {
     /// Reference trajectory: TUM, EuRoC ground truth
     /// (`state_groundtruth_estimate0/data.csv`) or EuRoC-style pose CSV.
     #[arg(long, value_name = "FILE")]
@@ -139,7 +141,9 @@ pub fn run_vio_command(args: &VioArgs) -> Result<()> {
     Ok(())
 }
 
-pub fn run_evaluate_command(args: &EvaluateArgs) -> Result<()> {
+/// `muse score`: reads both trajectories (and the covariances), scores the
+/// estimate against the reference, and prints ATE, RPE and NEES.
+pub fn run_score_command(args: &ScoreArgs) -> Result<()> {
     let reference = read_trajectory(&args.gt)?;
     let estimate = read_trajectory(&args.est)?;
     let covariances: Option<Vec<(i64, _)>> = match &args.cov {
@@ -165,7 +169,7 @@ pub fn run_evaluate_command(args: &EvaluateArgs) -> Result<()> {
     let evaluation = evaluate(&reference, &estimate, covariances.as_deref(), &options)
         .with_context(|| {
             format!(
-                "evaluating {} against {}",
+                "scoring {} against {}",
                 args.est.display(),
                 args.gt.display()
             )

@@ -1,4 +1,4 @@
-//! `muse vio` and `muse evaluate` as a user runs them: on a dataset
+//! `muse vio` and `muse score` as a user runs them: on a dataset
 //! generated from a real EuRoC flight (V1_01, replayed from the trajectory
 //! in `data/trajectories`) and rewritten the way the real EuRoC files are
 //! laid out (CRLF line endings, a space after each comma), and with errors
@@ -43,7 +43,7 @@ fn rewrite_like_euroc(root: &Path) {
 }
 
 #[test]
-fn vio_runs_on_a_euroc_style_folder_and_evaluate_reports_ate_and_nees() {
+fn vio_runs_on_a_euroc_style_folder_and_score_reports_ate_and_nees() {
     let dir = tempfile::tempdir().unwrap();
     let dataset = dir.path().join("v1_01");
     let scenario = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/replay_euroc_v1_01.toml");
@@ -76,7 +76,7 @@ fn vio_runs_on_a_euroc_style_folder_and_evaluate_reports_ate_and_nees() {
 
     let groundtruth = dataset.join("mav0/state_groundtruth_estimate0/data.csv");
     let output = muse(&[
-        "evaluate",
+        "score",
         "--gt",
         groundtruth.to_str().unwrap(),
         "--est",
@@ -169,14 +169,14 @@ fn vio_names_a_setting_out_of_range_and_writes_nothing() {
 }
 
 #[test]
-fn evaluate_names_the_bad_line_of_a_trajectory() {
+fn score_names_the_bad_line_of_a_trajectory() {
     let dir = tempfile::tempdir().unwrap();
     let reference = dir.path().join("gt.tum");
     let estimate = dir.path().join("est.tum");
     std::fs::write(&reference, "0.0 0 0 0 0 0 0 1\n0.1 1 0 0 0 0 0 1\n").unwrap();
     std::fs::write(&estimate, "0.0 0 0 0 0 0 0 1\n0.1 1 zero 0 0 0 0 1\n").unwrap();
     let output = muse(&[
-        "evaluate",
+        "score",
         "--gt",
         reference.to_str().unwrap(),
         "--est",
@@ -185,4 +185,67 @@ fn evaluate_names_the_bad_line_of_a_trajectory() {
     assert!(!output.status.success());
     let message = text(&output);
     assert!(message.contains("est.tum:2:7"), "{message}");
+}
+
+/// Writes a TUM trajectory of `count` poses 0.1 s apart on a helix of
+/// radius 2 m (0.5 m between poses), shifted by `offset_m` along x.
+fn write_helix(path: &Path, count: usize, offset_m: f64) {
+    let lines: String = (0..count)
+        .map(|k| {
+            let angle = k as f64 * 0.25;
+            format!(
+                "{:.1} {} {} {} 0 0 0 1\n",
+                k as f64 * 0.1,
+                2.0 * angle.cos() + offset_m,
+                2.0 * angle.sin(),
+                0.05 * k as f64
+            )
+        })
+        .collect();
+    std::fs::write(path, lines).unwrap();
+}
+
+#[test]
+fn evaluate_is_refused_with_a_hint_and_score_takes_its_arguments() {
+    let dir = tempfile::tempdir().unwrap();
+    let reference = dir.path().join("gt.tum");
+    let estimate = dir.path().join("est.tum");
+    write_helix(&reference, 60, 0.0);
+    write_helix(&estimate, 60, 0.01);
+    let args = [
+        "--gt",
+        reference.to_str().unwrap(),
+        "--est",
+        estimate.to_str().unwrap(),
+        "--rpe-m",
+        "1,2",
+    ];
+
+    let refused = muse(&[&["evaluate"], &args[..]].concat());
+    let message = text(&refused);
+    assert_eq!(refused.status.code(), Some(2), "{message}");
+    assert!(
+        message.contains("`muse evaluate` was renamed `muse score`"),
+        "{message}"
+    );
+    assert!(
+        message.contains("`muse eval` runs a MUSE model"),
+        "{message}"
+    );
+    assert!(message.contains("muse score --gt "), "{message}");
+    assert!(!message.contains("ATE"), "{message}");
+    let help = muse(&["evaluate", "--help"]);
+    assert_eq!(help.status.code(), Some(2), "{}", text(&help));
+    assert!(
+        text(&help).contains("renamed `muse score`"),
+        "{}",
+        text(&help)
+    );
+
+    let scored = muse(&[&["score"], &args[..]].concat());
+    let report = text(&scored);
+    assert!(scored.status.success(), "{report}");
+    assert!(report.contains("60 associated poses"), "{report}");
+    assert!(report.contains("ATE (SE3 aligned)"), "{report}");
+    assert!(report.contains("RPE over   2.0 m"), "{report}");
 }
