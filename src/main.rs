@@ -23,8 +23,7 @@ use muse_scenarios::scenario::{BUILTIN, DEFAULT_SCENARIO, Scenario, builtin};
 
 /// mimalloc instead of glibc's allocator: burn allocates and frees tensors
 /// of tens of MB every training step, which glibc hands back to the kernel
-/// and faults in again page by page (page faults and zeroing were about 7 %
-/// of a training step).
+/// and faults in again page by page (the figures: docs/benchmarks.md).
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
@@ -37,8 +36,8 @@ const MI_OPTION_PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
 /// Keeps freed memory in the process: with mimalloc's default delay of a
 /// second, the buffers one training step frees are handed back before the
 /// next step allocates them again, and the kernel faults in and zeroes
-/// them anew (`muse bench train`: 45 000 page faults a run, 644 with this;
-/// the peak memory grows from 470 to 500 MB).
+/// them anew. The price is a somewhat higher peak memory (the figures, of
+/// `muse bench train` runs: docs/benchmarks.md).
 fn keep_freed_memory() {
     // SAFETY: sets a plain integer option of the allocator; mimalloc reads
     // it when it next purges.

@@ -37,8 +37,8 @@ pub struct SuiteArgs {
     out: PathBuf,
     /// Runs generated at once. One run keeps about one core busy (the
     /// flight loop is serial, and llvmpipe's share of the frame is small),
-    /// so two at once finish four 20 s runs in 18-21 s instead of 24-28 s
-    /// on two cores; the files are the same byte for byte either way.
+    /// so on two cores two at once finish a suite sooner than one at a
+    /// time; the files are the same byte for byte either way.
     #[arg(long, value_name = "N", default_value = "2")]
     jobs: NonZeroUsize,
 }
