@@ -1,8 +1,9 @@
 //! The images of a generated dataset agree with the calibration written
-//! beside them: a box corner of the scene lands where the pinhole model of
-//! the written `sensor.yaml` (intrinsics and `T_BS`) and the written ground
-//! truth put it, within 1 px in both eyes, and a surface at depth z shows the
-//! disparity fx * b / z within 0.5 px.
+//! beside them: a box corner of the scene lands where the camera model of
+//! the written `sensor.yaml` (muse-core's `CameraModel`, the one the VIO
+//! reads, with the written `T_BS`) and the written ground truth put it,
+//! within 1 px in both eyes, and a surface at depth z shows the disparity
+//! fx * b / z within 0.5 px.
 //!
 //! The box is a person standing still in front of the hovering vehicle (an
 //! occluder fault walking a 2 mm path). Rendering the same flight without
@@ -15,6 +16,7 @@ mod common;
 use nalgebra::{Point3, Vector3};
 
 use muse_core::data::GrayImage;
+use muse_core::formats::camera_model::CameraModel;
 use muse_core::formats::euroc::{
     EurocCamera, EurocPaths, read_camera_csv, read_groundtruth_csv,
 };
@@ -45,7 +47,7 @@ fn hover(with_person: bool) -> Scenario {
 }
 
 struct Eye {
-    intrinsics: [f64; 4],
+    camera: CameraModel,
     body_from_cam: SE3,
     image: GrayImage,
 }
@@ -63,16 +65,10 @@ fn read_eye(paths: &EurocPaths, camera: EurocCamera, timestamp_ns: i64) -> Eye {
     let frames = read_camera_csv(paths.camera_csv(camera)).unwrap();
     let (_, file) = frames.iter().find(|(t, _)| *t == timestamp_ns).unwrap();
     Eye {
-        intrinsics: calibration.intrinsics,
+        camera: CameraModel::from_calibration(&calibration),
         body_from_cam: yaml.body_from_sensor,
         image: read_gray_png(paths.camera_image(camera, file)).unwrap(),
     }
-}
-
-/// Pinhole projection with the written intrinsics.
-fn project(intrinsics: &[f64; 4], p: &Point3<f64>) -> [f64; 2] {
-    let [fx, fy, cx, cy] = *intrinsics;
-    [fx * p.x / p.z + cx, fy * p.y / p.z + cy]
 }
 
 /// Bounding box `[u_min, u_max, v_min, v_max]` of the pixels that differ.
@@ -178,7 +174,11 @@ fn a_box_lands_where_the_written_calibration_puts_it_in_both_eyes() {
         let cam_from_world = (world_from_body * with.body_from_cam).inverse();
         let projected: Vec<[f64; 2]> = corners
             .iter()
-            .map(|c| project(&with.intrinsics, &(cam_from_world * c)))
+            .map(|c| {
+                with.camera
+                    .project_point(&(cam_from_world * c).coords)
+                    .expect("the box is in front of the camera")
+            })
             .collect();
         let predicted = [
             projected
@@ -221,7 +221,7 @@ fn a_box_lands_where_the_written_calibration_puts_it_in_both_eyes() {
         .iter()
         .map(|c| (cam0_from_world * c).z)
         .fold(f64::MAX, f64::min);
-    let [fx, _, cx, cy] = eyes[0].intrinsics;
+    let CameraModel { fx, cx, cy, .. } = eyes[0].camera;
     let baseline = (eyes[0].body_from_cam.inverse() * eyes[1].body_from_cam)
         .translation
         .vector

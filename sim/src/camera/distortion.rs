@@ -1,49 +1,15 @@
-//! Radial-tangential lens distortion (the OpenCV / Kalibr `radtan` model)
-//! applied to rendered pinhole images.
+//! Radial-tangential lens distortion (the OpenCV / Kalibr `radtan` model of
+//! [`CameraModel`]) applied to rendered pinhole images.
 //!
-//! A normalised point `(x, y)` maps to
-//! `x_d = x (1 + k1 r^2 + k2 r^4) + 2 p1 x y + p2 (r^2 + 2 x^2)`,
-//! `y_d = y (1 + k1 r^2 + k2 r^4) + p1 (r^2 + 2 y^2) + 2 p2 x y`.
 //! The distorted image is made by rendering an undistorted pinhole image on
 //! a canvas large enough to hold every undistorted ray the distorted image
-//! sees, then sampling it bilinearly through a precomputed map.
+//! sees, then sampling it bilinearly through a precomputed map. The rays are
+//! the camera model's own undistortion of each pixel, so the image lands
+//! where the model (and so the written calibration) projects.
+
+use muse_core::formats::camera_model::CameraModel;
 
 use crate::render::{PinholeCamera, RadianceImage};
-
-/// Applies `[k1, k2, p1, p2]` to normalised image coordinates.
-pub fn distort(coefficients: &[f64; 4], x: f64, y: f64) -> (f64, f64) {
-    let [k1, k2, p1, p2] = *coefficients;
-    let r2 = x * x + y * y;
-    let radial = 1.0 + k1 * r2 + k2 * r2 * r2;
-    (
-        x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
-        y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y,
-    )
-}
-
-/// Inverts [`distort`] by Gauss-Newton on the 2 x 2 Jacobian (a few
-/// iterations converge to 1e-12 over the field of view of real lenses).
-pub fn undistort(coefficients: &[f64; 4], x_d: f64, y_d: f64) -> (f64, f64) {
-    let (mut x, mut y) = (x_d, y_d);
-    for _ in 0..20 {
-        let (fx, fy) = distort(coefficients, x, y);
-        let (ex, ey) = (fx - x_d, fy - y_d);
-        if ex.abs().max(ey.abs()) < 1e-14 {
-            break;
-        }
-        let h = 1e-7;
-        let (ax, ay) = distort(coefficients, x + h, y);
-        let (bx, by) = distort(coefficients, x, y + h);
-        let (j00, j10, j01, j11) = ((ax - fx) / h, (ay - fy) / h, (bx - fx) / h, (by - fy) / h);
-        let det = j00 * j11 - j01 * j10;
-        if det.abs() < 1e-12 {
-            break;
-        }
-        x -= (j11 * ex - j01 * ey) / det;
-        y -= (-j10 * ex + j00 * ey) / det;
-    }
-    (x, y)
-}
 
 /// Where each pixel of a distorted image samples the undistorted render.
 #[derive(Debug, Clone)]
@@ -51,28 +17,23 @@ pub struct DistortionMap {
     /// The undistorted camera to render: same focal lengths, a canvas that
     /// covers every ray of the distorted image.
     pub render_camera: PinholeCamera,
-    output: PinholeCamera,
+    /// `[width, height]` of the distorted image, pixels.
+    output_size: [u32; 2],
     /// Source pixel (u, v) in the render for each output pixel, row-major.
     sources: Vec<[f32; 2]>,
 }
 
 impl DistortionMap {
-    /// The map for `camera` (the distorted camera's intrinsics and size)
-    /// with radial-tangential `coefficients`.
-    pub fn new(camera: &PinholeCamera, coefficients: [f64; 4]) -> Self {
+    /// The map for `camera`, the distorted camera (its intrinsics, size and
+    /// radial-tangential coefficients).
+    pub fn new(camera: &CameraModel) -> Self {
         let (w, h) = (camera.width, camera.height);
-        let normalised: Vec<(f64, f64)> = (0..h)
-            .flat_map(|v| (0..w).map(move |u| (u, v)))
-            .map(|(u, v)| {
-                undistort(
-                    &coefficients,
-                    (u as f64 - camera.cx) / camera.fx,
-                    (v as f64 - camera.cy) / camera.fy,
-                )
-            })
+        let normalised: Vec<[f64; 2]> = (0..h)
+            .flat_map(|v| (0..w).map(move |u| [f64::from(u), f64::from(v)]))
+            .map(|pixel| camera.undistort(pixel))
             .collect();
         let (mut x_min, mut x_max, mut y_min, mut y_max) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-        for &(x, y) in &normalised {
+        for &[x, y] in &normalised {
             x_min = x_min.min(x);
             x_max = x_max.max(x);
             y_min = y_min.min(y);
@@ -91,11 +52,11 @@ impl DistortionMap {
         };
         let sources = normalised
             .iter()
-            .map(|&(x, y)| [(camera.fx * x + cx) as f32, (camera.fy * y + cy) as f32])
+            .map(|&[x, y]| [(camera.fx * x + cx) as f32, (camera.fy * y + cy) as f32])
             .collect();
         Self {
             render_camera,
-            output: *camera,
+            output_size: [w, h],
             sources,
         }
     }
@@ -116,9 +77,10 @@ impl DistortionMap {
                 top * (1.0 - fv) + bottom * fv
             })
             .collect();
+        let [width, height] = self.output_size;
         RadianceImage {
-            width: self.output.width,
-            height: self.output.height,
+            width,
+            height,
             pixels,
         }
     }
@@ -127,37 +89,22 @@ impl DistortionMap {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::camera::rig::CameraSpec;
 
-    const EUROC_CAM0: [f64; 4] = [-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05];
-
-    #[test]
-    fn undistort_inverts_distort_over_the_field_of_view() {
-        let mut worst = 0.0f64;
-        let mut count = 0;
-        for i in -10..=10 {
-            for j in -10..=10 {
-                let (x, y) = (i as f64 * 0.08, j as f64 * 0.05);
-                let (xd, yd) = distort(&EUROC_CAM0, x, y);
-                let (ux, uy) = undistort(&EUROC_CAM0, xd, yd);
-                worst = worst.max((ux - x).abs().max((uy - y).abs()));
-                count += 1;
-            }
+    /// The default camera (EuRoC cam0 at half resolution) with EuRoC cam0's
+    /// distortion, as a scenario builds it.
+    fn distorted_camera() -> CameraModel {
+        CameraSpec {
+            distortion: Some([-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05]),
+            ..CameraSpec::default()
         }
-        assert!(count > 400);
-        assert!(worst < 1e-10, "{worst}");
+        .camera_model()
     }
 
     #[test]
     fn a_ray_lands_where_the_distortion_model_puts_it() {
-        let camera = PinholeCamera {
-            width: 376,
-            height: 240,
-            fx: 229.327,
-            fy: 228.648,
-            cx: 183.3575,
-            cy: 123.9375,
-        };
-        let map = DistortionMap::new(&camera, EUROC_CAM0);
+        let camera = distorted_camera();
+        let map = DistortionMap::new(&camera);
         let r = &map.render_camera;
         assert!(
             r.width > camera.width && r.height > camera.height,
@@ -173,12 +120,9 @@ mod tests {
                 .collect(),
         };
         let (along_u, along_v) = (map.apply(&coordinate(false)), map.apply(&coordinate(true)));
+        assert_eq!([along_u.width, along_u.height], [camera.width, camera.height]);
         for (u, v) in [(30usize, 200usize), (350, 10), (188, 124)] {
-            let (x, y) = undistort(
-                &EUROC_CAM0,
-                (u as f64 - camera.cx) / camera.fx,
-                (v as f64 - camera.cy) / camera.fy,
-            );
+            let [x, y] = camera.undistort([u as f64, v as f64]);
             let index = v * camera.width as usize + u;
             let (got_u, got_v) = (along_u.pixels[index] as f64, along_v.pixels[index] as f64);
             assert!(

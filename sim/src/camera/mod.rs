@@ -22,7 +22,8 @@ use self::sensor::{Exposure, SensorModel, splitmix64};
 use crate::dynamics::arena::Arena;
 use crate::faults::FaultInjector;
 use crate::render::{
-    DynamicBox, LightingSpec, RadianceImage, RenderError, Renderer, TYPICAL_RADIANCE, View,
+    DynamicBox, LightingSpec, PinholeCamera, RadianceImage, RenderError, Renderer,
+    TYPICAL_RADIANCE, View,
 };
 
 /// Depth assumed when converting translation into image motion to choose
@@ -82,6 +83,9 @@ pub struct StereoCamera {
     renderer: Renderer,
     sensor: SensorModel,
     distortion: Option<DistortionMap>,
+    /// The pinhole the renderer draws: the camera itself when undistorted,
+    /// else the distortion map's wider canvas.
+    render_camera: PinholeCamera,
     body_from_cam: [SE3; 2],
     /// Body poses at the physics rate, oldest first, trimmed to what the
     /// next exposures can need.
@@ -105,13 +109,16 @@ impl StereoCamera {
         spec.validate()?;
         let renderer = Renderer::new(arena, lighting, seed)?;
         let sensor = SensorModel::new(spec, TYPICAL_RADIANCE);
-        let distortion = spec
-            .distortion
-            .map(|d| DistortionMap::new(&spec.pinhole(), d));
+        let model = spec.camera_model();
+        let distortion = model.distortion.is_some().then(|| DistortionMap::new(&model));
+        let render_camera = distortion
+            .as_ref()
+            .map_or_else(|| PinholeCamera::of(&model), |map| map.render_camera);
         Ok(Self {
             renderer,
             sensor,
             distortion,
+            render_camera,
             body_from_cam: [spec.body_from_cam0(), spec.body_from_cam1()],
             poses: VecDeque::new(),
             frame_period_ns: (1e9 / spec.rate_hz).round() as i64,
@@ -219,10 +226,6 @@ impl StereoCamera {
                 .map(|p| p * self.body_from_cam[eye])
                 .collect()
         });
-        let camera = match &self.distortion {
-            Some(map) => map.render_camera,
-            None => self.spec.pinhole(),
-        };
         let dynamic: Vec<DynamicBox> = faults
             .occluders_at(nominal_ns, planned_camera)
             .map(|o| DynamicBox {
@@ -233,11 +236,11 @@ impl StereoCamera {
         let gains = faults.light_gains(nominal_ns);
         let views = [
             View {
-                camera,
+                camera: self.render_camera,
                 world_from_camera: &eyes[0],
             },
             View {
-                camera,
+                camera: self.render_camera,
                 world_from_camera: &eyes[1],
             },
         ];

@@ -9,7 +9,7 @@
 use nalgebra::{UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::render::PinholeCamera;
+use muse_core::formats::camera_model::CameraModel;
 use muse_core::formats::yaml::CameraCalibration;
 use muse_core::lie::SE3;
 
@@ -180,17 +180,12 @@ impl CameraSpec {
         Ok(())
     }
 
-    /// The pinhole model of either camera (the pair is rectified).
-    pub fn pinhole(&self) -> PinholeCamera {
-        let [fx, fy, cx, cy] = self.intrinsics;
-        PinholeCamera {
-            width: self.resolution[0],
-            height: self.resolution[1],
-            fx,
-            fy,
-            cx,
-            cy,
-        }
+    /// The model of either camera as built (the pair is rectified): what
+    /// the images are rendered through. The simulated rig is built as its
+    /// calibration says, so this is also the model the VIO reads back from
+    /// [`Self::calibration`].
+    pub fn camera_model(&self) -> CameraModel {
+        CameraModel::from_calibration(&self.calibration())
     }
 
     /// `body_from_cam0`.

@@ -1,6 +1,7 @@
 //! The camera and what one rendered image sees: a pinhole model, the poses
 //! across its exposure, and the moving boxes drawn with the scene.
 
+use muse_core::formats::camera_model::CameraModel;
 use muse_core::lie::SE3;
 use nalgebra::{Matrix4, Point3, Vector3};
 use serde::{Deserialize, Serialize};
@@ -11,10 +12,15 @@ pub const NEAR_M: f64 = 0.05;
 /// the project uses is 22 x 20 m.
 pub const FAR_M: f64 = 100.0;
 
-/// Rectified pinhole camera, OpenCV convention: camera frame x right, y
-/// down, z forward (optical axis); pixel `(u, v) = (fx x/z + cx, fy y/z +
-/// cy)`, the CENTRE of the top-left pixel is `(0, 0)`. Focal lengths and
-/// principal point in pixels.
+/// The undistorted pinhole camera the rasteriser draws, OpenCV convention:
+/// camera frame x right, y down, z forward (optical axis); pixel `(u, v) =
+/// (fx x/z + cx, fy y/z + cy)`, the CENTRE of the top-left pixel is
+/// `(0, 0)`. Focal lengths and principal point in pixels.
+///
+/// It is the renderer's input, not a second camera model: its projection is
+/// [`CameraModel`]'s without distortion ([`Self::model`]), and a distorted
+/// camera is rendered through a wider one of these and resampled
+/// (`camera::distortion`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PinholeCamera {
@@ -33,11 +39,36 @@ pub struct PinholeCamera {
 }
 
 impl PinholeCamera {
+    /// The size and intrinsics of `camera`, its distortion (if any) left
+    /// out.
+    pub fn of(camera: &CameraModel) -> Self {
+        Self {
+            width: camera.width,
+            height: camera.height,
+            fx: camera.fx,
+            fy: camera.fy,
+            cx: camera.cx,
+            cy: camera.cy,
+        }
+    }
+
+    /// This camera as the harness's camera model, without distortion.
+    pub fn model(&self) -> CameraModel {
+        CameraModel {
+            width: self.width,
+            height: self.height,
+            fx: self.fx,
+            fy: self.fy,
+            cx: self.cx,
+            cy: self.cy,
+            distortion: None,
+        }
+    }
+
     /// Pixel `(u, v)` of a point in the camera frame (m), or `None` behind
-    /// the camera (z <= 0).
+    /// the camera (z <= 0) or not finite: [`CameraModel::project_point`].
     pub fn project(&self, point_in_camera: &Vector3<f64>) -> Option<[f64; 2]> {
-        let p = point_in_camera;
-        (p.z > 0.0).then(|| [self.fx * p.x / p.z + self.cx, self.fy * p.y / p.z + self.cy])
+        self.model().project_point(point_in_camera)
     }
 
     /// Why this camera cannot be rendered, if it cannot.

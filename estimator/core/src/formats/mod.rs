@@ -20,6 +20,7 @@
 //! gives bit-identical values, and refuse to write what the readers would
 //! refuse to read.
 
+pub mod camera_model;
 pub mod covariance;
 pub mod euroc;
 pub mod faults;
