@@ -9,6 +9,7 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use muse_core::data::PoseStamped;
+use muse_core::formats::atomic::AtomicFile;
 use muse_core::formats::covariance::{
     PoseCovariance, read_covariance_csv, write_covariance_csv,
 };
@@ -70,25 +71,13 @@ pub(crate) fn load_params(path: Option<&Path>) -> Result<VioParams> {
     toml::from_str(&text).with_context(|| format!("{}: invalid VIO settings", path.display()))
 }
 
-/// Writes a file through a temporary sibling renamed into place, so that a
-/// failed or interrupted write leaves any previous file whole.
+/// Writes a file through a hidden temporary sibling renamed into place
+/// ([`AtomicFile`]), so that a failed or interrupted write leaves any
+/// previous file whole.
 pub(crate) fn write_atomically(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
-    let folder = match path.parent() {
-        Some(parent) if !parent.as_os_str().is_empty() => parent,
-        _ => Path::new("."),
-    };
-    let Some(name) = path.file_name() else {
-        bail!("{}: not a file name", path.display());
-    };
-    let temporary = tempfile::Builder::new()
-        .prefix(&format!(".{}.", name.to_string_lossy()))
-        .tempfile_in(folder)
-        .with_context(|| format!("creating a temporary file in {}", folder.display()))?;
-    write(temporary.path())?;
-    temporary
-        .persist(path)
-        .with_context(|| format!("renaming into {}", path.display()))?;
-    Ok(())
+    let file = AtomicFile::new(path)?;
+    write(file.path())?;
+    Ok(file.commit()?)
 }
 
 pub fn run_vio_command(args: &VioArgs) -> Result<()> {

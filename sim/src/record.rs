@@ -1,7 +1,8 @@
 //! Recording a flight to disk as an EuRoC ASL dataset, atomically.
 //!
-//! A dataset is written into a hidden temporary sibling of the output folder
-//! and renamed into place only when complete ([`DatasetDir`]), so an
+//! A dataset is written into a hidden temporary sibling of the output folder,
+//! `.NAME.muse-partial`, and renamed into place only when complete
+//! ([`DatasetDir`], on [`muse_core::formats::atomic::StagingDir`]), so an
 //! interrupted or failed run never leaves a half dataset where a finished
 //! one is expected, and never destroys one that was there.
 //!
@@ -24,6 +25,7 @@ use std::thread::JoinHandle;
 
 use muse_core::data::{GroundTruthState, ImuSample, PoseStamped};
 use muse_core::formats::FormatError;
+use muse_core::formats::atomic::{AtomicWriteError, StagingDir};
 use muse_core::formats::euroc::{
     CameraCsvWriter, EurocCamera, EurocPaths, GroundTruthCsvWriter, ImuCsvWriter,
     euroc_image_filename,
@@ -53,13 +55,19 @@ pub enum RecordError {
     /// A file system operation failed.
     #[error("cannot {action} {path}: {source}")]
     Io {
+        /// What was attempted ("create", "remove", ...).
         action: &'static str,
+        /// The file or folder.
         path: PathBuf,
+        /// The operating system's error.
         source: std::io::Error,
     },
     /// Writing a data file failed.
     #[error(transparent)]
     Format(#[from] FormatError),
+    /// Creating, committing or removing the staging folder failed.
+    #[error(transparent)]
+    Staging(#[from] AtomicWriteError),
 }
 
 fn io_error<'a>(
@@ -73,15 +81,12 @@ fn io_error<'a>(
     }
 }
 
-/// An output folder being written: files go into a temporary sibling until
-/// [`DatasetDir::commit`] moves it into place. Dropped without a commit, the
-/// temporary folder is removed and the output path is untouched.
+/// An output folder being written: files go into a hidden staging sibling
+/// ([`StagingDir`]) until [`DatasetDir::commit`] moves it into place.
+/// Dropped without a commit, the staging folder is removed and the output
+/// path is untouched.
 #[derive(Debug)]
-pub struct DatasetDir {
-    target: PathBuf,
-    staging: PathBuf,
-    committed: bool,
-}
+pub struct DatasetDir(StagingDir);
 
 impl DatasetDir {
     /// Prepares to write `target`. Refuses a non-empty `target` unless
@@ -97,60 +102,21 @@ impl DatasetDir {
                 return Err(RecordError::NotEmpty(target.to_path_buf()));
             }
         }
-        let staging = sibling(target, "partial");
-        if staging.exists() {
-            fs::remove_dir_all(&staging).map_err(io_error("remove the stale", &staging))?;
-        }
-        fs::create_dir_all(&staging).map_err(io_error("create", &staging))?;
-        Ok(Self {
-            target: target.to_path_buf(),
-            staging,
-            committed: false,
-        })
+        Ok(Self(StagingDir::create(target)?))
     }
 
     /// The folder to write into now.
     pub fn path(&self) -> &Path {
-        &self.staging
+        self.0.path()
     }
 
     /// Moves the finished dataset to its target path, replacing what was
     /// there; returns the target path.
-    pub fn commit(mut self) -> Result<PathBuf, RecordError> {
-        let old = sibling(&self.target, "old");
-        if self.target.exists() {
-            if old.exists() {
-                fs::remove_dir_all(&old).map_err(io_error("remove the stale", &old))?;
-            }
-            fs::rename(&self.target, &old).map_err(io_error("move aside", &self.target))?;
-        }
-        fs::rename(&self.staging, &self.target)
-            .map_err(io_error("move into place", &self.staging))?;
-        self.committed = true;
-        if old.exists() {
-            fs::remove_dir_all(&old).map_err(io_error("remove", &old))?;
-        }
-        Ok(self.target.clone())
+    pub fn commit(self) -> Result<PathBuf, RecordError> {
+        let target = self.0.target().to_path_buf();
+        self.0.commit()?;
+        Ok(target)
     }
-}
-
-impl Drop for DatasetDir {
-    fn drop(&mut self) {
-        if !self.committed {
-            // Best effort: a failed clean-up leaves a hidden folder beside the
-            // target, never a half dataset at the target itself.
-            let _ = fs::remove_dir_all(&self.staging);
-        }
-    }
-}
-
-/// A hidden sibling of `target` named after it: `.NAME.muse-KIND`.
-fn sibling(target: &Path, kind: &str) -> PathBuf {
-    let name = target
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "dataset".to_string());
-    target.with_file_name(format!(".{name}.muse-{kind}"))
 }
 
 /// Streams a flight into an EuRoC ASL folder (see the module docs).

@@ -19,8 +19,9 @@
 //! | `imu_features` | F32 | `[F, 128]` | the frozen inertial encoder's features ([`crate::network::encoders::inertial`]) |
 //! | `fault_active` | U8 | `[F]` | 1 when a fault is active at the frame, else 0 |
 //!
-//! A dataset is written atomically ([`write_dataset`]: into a hidden
-//! sibling folder, renamed into place when complete) and read back bit for
+//! A dataset is written atomically ([`write_dataset`]: into the hidden
+//! sibling folder `.NAME.muse-partial`, renamed into place when complete,
+//! by [`muse_core::formats::atomic::StagingDir`]) and read back bit for
 //! bit ([`read_dataset`]), which checks the manifest's format, version and
 //! feature layout against this code's, and every tensor's presence, dtype
 //! and shape, naming the file and the tensor of any problem.
@@ -39,6 +40,7 @@ use crate::records::flight::{
     FlightRecord, FrameRecord, IMAGE_STATISTICS_DIM, IMU_CHANNELS, IMU_SAMPLES_PER_FRAME,
 };
 use crate::network::image_statistics::IMAGE_STATISTICS_NAMES;
+use muse_core::formats::atomic::{AtomicWriteError, StagingDir};
 use muse_core::lie::SE3;
 
 /// The `format` of a manifest.
@@ -319,9 +321,11 @@ pub enum DatasetFileError {
         "{0}: exists and is not an empty folder or a MUSE dataset (no {MANIFEST_FILE} of format {DATASET_FORMAT:?}); refusing to replace it"
     )]
     NotADataset(PathBuf),
-    /// The output path has no folder name (such as `..`).
-    #[error("{0}: not a folder name to write a dataset to")]
-    NoFolderName(PathBuf),
+    /// The hidden staging folder could not be created or moved into place
+    /// (the output path has no folder name, such as `..`, or the operating
+    /// system refused); the error names the folder.
+    #[error(transparent)]
+    Staging(#[from] AtomicWriteError),
 }
 
 /// One tensor of the layout: its name, element type and per-frame shape.
@@ -410,7 +414,7 @@ pub fn write_dataset(
 ) -> Result<Manifest, DatasetFileError> {
     check_flight_names(dir, flights.iter().map(|f| f.name.as_str()))?;
     check_replaceable(dir)?;
-    let staging = Staging::create(dir)?;
+    let staging = StagingDir::create(dir)?;
     let flights_dir = staging.path().join(FLIGHTS_DIR);
     fs::create_dir(&flights_dir).map_err(io_error(&flights_dir, "create"))?;
     for flight in flights {
@@ -579,75 +583,6 @@ fn check_replaceable(dir: &Path) -> Result<(), DatasetFileError> {
     } else {
         Err(not_a_dataset())
     }
-}
-
-/// A dataset folder being written: a hidden sibling of the target until
-/// [`Staging::commit`] renames it into place; dropped uncommitted, it is
-/// removed and the target is untouched.
-struct Staging {
-    target: PathBuf,
-    staging: PathBuf,
-    committed: bool,
-}
-
-impl Staging {
-    fn create(target: &Path) -> Result<Self, DatasetFileError> {
-        let staging = sibling(target, "partial")?;
-        if staging.exists() {
-            fs::remove_dir_all(&staging).map_err(io_error(&staging, "remove the stale"))?;
-        }
-        fs::create_dir_all(&staging).map_err(io_error(&staging, "create"))?;
-        Ok(Self {
-            target: target.to_path_buf(),
-            staging,
-            committed: false,
-        })
-    }
-
-    fn path(&self) -> &Path {
-        &self.staging
-    }
-
-    /// Moves the finished dataset to the target, replacing what was there.
-    fn commit(mut self) -> Result<(), DatasetFileError> {
-        let old = sibling(&self.target, "old")?;
-        if self.target.exists() {
-            if old.exists() {
-                fs::remove_dir_all(&old).map_err(io_error(&old, "remove the stale"))?;
-            }
-            fs::rename(&self.target, &old).map_err(io_error(&self.target, "move aside"))?;
-        }
-        if let Err(error) = fs::rename(&self.staging, &self.target) {
-            // Put the previous dataset back rather than leave nothing.
-            if old.exists() {
-                let _ = fs::rename(&old, &self.target);
-            }
-            return Err(io_error(&self.staging, "move into place")(error));
-        }
-        self.committed = true;
-        if old.exists() {
-            fs::remove_dir_all(&old).map_err(io_error(&old, "remove"))?;
-        }
-        Ok(())
-    }
-}
-
-impl Drop for Staging {
-    fn drop(&mut self) {
-        if !self.committed {
-            // Best effort: a failed clean-up leaves a hidden folder beside
-            // the target, never a half dataset at the target itself.
-            let _ = fs::remove_dir_all(&self.staging);
-        }
-    }
-}
-
-/// A hidden sibling of `target` named after it: `.NAME.muse-dataset-KIND`.
-fn sibling(target: &Path, kind: &str) -> Result<PathBuf, DatasetFileError> {
-    let name = target
-        .file_name()
-        .ok_or_else(|| DatasetFileError::NoFolderName(target.to_path_buf()))?;
-    Ok(target.with_file_name(format!(".{}.muse-dataset-{kind}", name.to_string_lossy())))
 }
 
 /// A tensor being written: little-endian bytes, row-major.

@@ -15,8 +15,9 @@
 //! flights of its caller's choosing (`muse recalibrate`: the validation
 //! flights); a resumed training drops it, as it was fitted to other
 //! weights.
-//! Every file is written beside its final name and renamed into place, so a
-//! crash leaves the previous checkpoint whole.
+//! Every file is written at a hidden sibling of its final name, synced and
+//! renamed into place ([`muse_core::formats::atomic`]), so a crash leaves
+//! the previous checkpoint whole.
 //!
 //! On the CPU a step's batch is cut into [`CPU_SHARDS`] shards, whose
 //! forward and backward passes run at once, each on its own share of the
@@ -32,6 +33,7 @@ use burn::module::Module;
 use burn::optim::{AdamWConfig, GradientsAccumulator, GradientsParams, ModuleOptimizer};
 use burn::store::{ModuleSnapshot, SafetensorsStore};
 use burn::tensor::{Bytes, Device, Tensor};
+use muse_core::formats::atomic::{AtomicFile, write_file_atomically};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
@@ -624,22 +626,14 @@ impl ModelDir {
     }
 }
 
-/// `path` with `.partial` appended: where a file is written before it is
-/// renamed into place.
-fn partial(path: &Path) -> PathBuf {
-    let mut name = path.as_os_str().to_owned();
-    name.push(".partial");
-    PathBuf::from(name)
-}
-
-fn commit(path: &Path) -> Result<(), TrainError> {
-    fs::rename(partial(path), path).map_err(|e| file_error(path, e))
+/// Writes `bytes` to `path` atomically ([`write_file_atomically`]).
+fn write_bytes(path: &Path, bytes: &[u8]) -> Result<(), TrainError> {
+    write_file_atomically(path, bytes).map_err(|e| file_error(path, e))
 }
 
 fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), TrainError> {
     let text = serde_json::to_string_pretty(value).map_err(|e| file_error(path, e))?;
-    fs::write(partial(path), text).map_err(|e| file_error(path, e))?;
-    commit(path)
+    write_bytes(path, text.as_bytes())
 }
 
 /// Reads a JSON file of a model directory.
@@ -649,11 +643,12 @@ pub fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T, TrainEr
 }
 
 fn save_weights(model: &Muse, path: &Path) -> Result<(), TrainError> {
-    let mut store = SafetensorsStore::from_file(partial(path)).overwrite(true);
+    let file = AtomicFile::new(path).map_err(|e| file_error(path, e))?;
+    let mut store = SafetensorsStore::from_file(file.path()).overwrite(true);
     model
         .save_into(&mut store)
         .map_err(|e| file_error(path, format!("{e:?}")))?;
-    commit(path)
+    file.commit().map_err(|e| file_error(path, e))
 }
 
 fn load_optimizer(optimizer: ModuleOptimizer, path: &Path) -> Result<ModuleOptimizer, TrainError> {
@@ -875,8 +870,7 @@ pub fn train(
             let bytes = optimizer
                 .into_bytes()
                 .map_err(|e| file_error(&path, format!("{e:?}")))?;
-            fs::write(partial(&path), &bytes[..]).map_err(|e| file_error(&path, e))?;
-            commit(&path)?;
+            write_bytes(&path, &bytes[..])?;
         }
         write_json(&dir.param_ids(), &ParamIds::of(&trainer.model))?;
         write_json(&dir.state(), &state)?;

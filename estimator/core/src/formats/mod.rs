@@ -11,6 +11,8 @@
 //! - [`trajectory_file`]: any trajectory file (TUM, EuRoC ground truth,
 //!   EuRoC-style pose CSV), told apart by its content as evo's `tum` and
 //!   `euroc` modes read them.
+//! - [`atomic`]: atomic writes of files and folders (a hidden sibling
+//!   renamed into place), and the removal of unfinished ones on a signal.
 //!
 //! Readers accept the files the real datasets ship (comment headers, spaces
 //! after commas, CRLF line endings, blank trailing lines) and refuse anything
@@ -20,6 +22,7 @@
 //! gives bit-identical values, and refuse to write what the readers would
 //! refuse to read.
 
+pub mod atomic;
 pub mod camera_model;
 pub mod covariance;
 pub mod euroc;

@@ -23,6 +23,7 @@ use std::path::{Path, PathBuf};
 use burn::module::Module;
 use burn::store::{ModuleSnapshot, SafetensorsStore};
 use burn::tensor::Device;
+use muse_core::formats::atomic::AtomicFile;
 
 use crate::compute::seeded;
 use inertial::InertialEncoder;
@@ -135,21 +136,20 @@ impl FeatureEncoders {
     }
 }
 
-/// Saves `model`'s weights to `path` (written beside it and renamed, so an
-/// interrupted save leaves any previous file whole).
+/// Saves `model`'s weights to `path` (written at a hidden sibling and
+/// renamed, [`AtomicFile`], so an interrupted save leaves any previous file
+/// whole).
 pub fn save_weights<M: Module>(model: &M, path: &Path) -> Result<(), EncoderError> {
     let error = |message: String| EncoderError {
         path: path.to_path_buf(),
         message,
     };
-    let mut partial = path.as_os_str().to_owned();
-    partial.push(".partial");
-    let partial = PathBuf::from(partial);
-    let mut store = SafetensorsStore::from_file(&partial).overwrite(true);
+    let file = AtomicFile::new(path).map_err(|e| error(e.to_string()))?;
+    let mut store = SafetensorsStore::from_file(file.path()).overwrite(true);
     model
         .save_into(&mut store)
         .map_err(|e| error(format!("{e:?}")))?;
-    std::fs::rename(&partial, path).map_err(|e| error(e.to_string()))
+    file.commit().map_err(|e| error(e.to_string()))
 }
 
 #[cfg(test)]
