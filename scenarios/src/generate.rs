@@ -12,7 +12,7 @@ use muse_core::lie::SE3;
 use muse_reports::trajectory_plot::{Series, write_trajectory_svg};
 use muse_sim::camera::StereoImages;
 use muse_sim::faults::{FaultError, FaultInjector};
-use muse_sim::flight::{FlightError, FlightSpec, Recorder, fly};
+use muse_sim::flight::{FlightError, FlightSpec, Recorder, RecorderError, fly};
 use muse_sim::record::{
     BackgroundRecorder, CameraCalibrations, DatasetDir, EurocRecorder, RecordError,
 };
@@ -66,7 +66,7 @@ struct Tally {
 }
 
 impl Recorder for Tally {
-    fn imu(&mut self, _sample: &ImuSample) -> Result<(), String> {
+    fn imu(&mut self, _sample: &ImuSample) -> Result<(), RecorderError> {
         self.imu_samples += 1;
         Ok(())
     }
@@ -75,7 +75,7 @@ impl Recorder for Tally {
         &mut self,
         state: &GroundTruthState,
         reference: Option<&PoseStamped>,
-    ) -> Result<(), String> {
+    ) -> Result<(), RecorderError> {
         self.groundtruth.push(PoseStamped {
             timestamp_ns: state.timestamp_ns,
             world_from_body: state.world_from_body,
@@ -84,7 +84,7 @@ impl Recorder for Tally {
         Ok(())
     }
 
-    fn stereo(&mut self, _images: &StereoImages) -> Result<(), String> {
+    fn stereo(&mut self, _images: &StereoImages) -> Result<(), RecorderError> {
         self.stereo_frames += 1;
         Ok(())
     }
@@ -94,7 +94,7 @@ impl Recorder for Tally {
 struct Both<'a>(&'a mut dyn Recorder, &'a mut dyn Recorder);
 
 impl Recorder for Both<'_> {
-    fn imu(&mut self, sample: &ImuSample) -> Result<(), String> {
+    fn imu(&mut self, sample: &ImuSample) -> Result<(), RecorderError> {
         self.0.imu(sample)?;
         self.1.imu(sample)
     }
@@ -103,12 +103,12 @@ impl Recorder for Both<'_> {
         &mut self,
         state: &GroundTruthState,
         reference: Option<&PoseStamped>,
-    ) -> Result<(), String> {
+    ) -> Result<(), RecorderError> {
         self.0.groundtruth(state, reference)?;
         self.1.groundtruth(state, reference)
     }
 
-    fn stereo(&mut self, images: &StereoImages) -> Result<(), String> {
+    fn stereo(&mut self, images: &StereoImages) -> Result<(), RecorderError> {
         self.0.stereo(images)?;
         self.1.stereo(images)
     }
@@ -194,9 +194,9 @@ pub fn generate(
     )?);
     let mut tally = Tally::default();
     let flown = fly(&spec, &motion, &mut Both(&mut euroc, &mut tally), progress);
-    let written = euroc.finish().map_err(|message| GenerateError::Write {
+    let written = euroc.finish().map_err(|error| GenerateError::Write {
         path: root.clone(),
-        message,
+        message: error.to_string(),
     });
     flown.map_err(|source| GenerateError::Flight {
         name: scenario.name.clone(),

@@ -3,7 +3,7 @@
 use muse_core::data::{GrayImage, GroundTruthState, ImuSample, PoseStamped};
 use muse_sim::camera::{CameraPipelineError, StereoCamera, StereoImages};
 use muse_sim::faults::{FaultError, FaultInjector};
-use muse_sim::flight::{FlightError, Recorder, fly_for};
+use muse_sim::flight::{FlightError, Recorder, RecorderError, fly_for};
 
 use crate::scenario::{Scenario, ScenarioError};
 
@@ -32,7 +32,7 @@ pub enum RenderFrameError {
 struct Poses(Vec<PoseStamped>);
 
 impl Recorder for Poses {
-    fn imu(&mut self, _sample: &ImuSample) -> Result<(), String> {
+    fn imu(&mut self, _sample: &ImuSample) -> Result<(), RecorderError> {
         Ok(())
     }
 
@@ -40,7 +40,7 @@ impl Recorder for Poses {
         &mut self,
         state: &GroundTruthState,
         _reference: Option<&PoseStamped>,
-    ) -> Result<(), String> {
+    ) -> Result<(), RecorderError> {
         self.0.push(PoseStamped {
             timestamp_ns: state.timestamp_ns,
             world_from_body: state.world_from_body,
@@ -48,7 +48,7 @@ impl Recorder for Poses {
         Ok(())
     }
 
-    fn stereo(&mut self, _images: &StereoImages) -> Result<(), String> {
+    fn stereo(&mut self, _images: &StereoImages) -> Result<(), RecorderError> {
         Ok(())
     }
 }

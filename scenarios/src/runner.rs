@@ -9,7 +9,7 @@ use muse_vio::camera_model::{CameraModel, StereoRig};
 use muse_vio::odometry::{Vio, VioCalibration, VioError, VioEstimate, VioParams};
 use muse_sim::camera::StereoImages;
 use muse_sim::faults::FaultError;
-use muse_sim::flight::{FlightError, FlightSpec, Recorder, fly};
+use muse_sim::flight::{FlightError, FlightSpec, Recorder, RecorderError, fly};
 
 use crate::generate::camera_calibrations;
 use crate::scenario::{Scenario, ScenarioError};
@@ -88,24 +88,24 @@ struct VioFeeder {
 }
 
 impl Recorder for VioFeeder {
-    fn imu(&mut self, sample: &ImuSample) -> Result<(), String> {
-        self.vio.push_imu(*sample).map_err(|e| e.to_string())
+    fn imu(&mut self, sample: &ImuSample) -> Result<(), RecorderError> {
+        self.vio.push_imu(*sample).map_err(RecorderError::other)
     }
 
     fn groundtruth(
         &mut self,
         state: &GroundTruthState,
         _reference: Option<&PoseStamped>,
-    ) -> Result<(), String> {
+    ) -> Result<(), RecorderError> {
         self.groundtruth.push(*state);
         Ok(())
     }
 
-    fn stereo(&mut self, images: &StereoImages) -> Result<(), String> {
+    fn stereo(&mut self, images: &StereoImages) -> Result<(), RecorderError> {
         let estimates = self
             .vio
             .push_frame(images.timestamp_ns, &images.left, &images.right)
-            .map_err(|e| e.to_string())?;
+            .map_err(RecorderError::other)?;
         self.estimates.extend(estimates);
         Ok(())
     }

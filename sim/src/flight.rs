@@ -17,6 +17,7 @@ use crate::imu::{ImuModel, ImuSpec};
 use crate::render::LightingSpec;
 use crate::trajectory::{FlatState, Trajectory};
 use muse_core::data::{GroundTruthState, ImuSample, PoseStamped};
+use muse_core::formats::FormatError;
 use muse_core::lie::SE3;
 
 /// Nanoseconds per second.
@@ -149,22 +150,54 @@ pub enum FlightError {
     Camera(#[from] CameraPipelineError),
     /// The recorder failed (e.g. a write error).
     #[error("recording failed: {0}")]
-    Recorder(String),
+    Recorder(#[from] RecorderError),
+}
+
+/// Why a [`Recorder`] could not take a sample.
+#[derive(Debug, thiserror::Error)]
+pub enum RecorderError {
+    /// Writing a file of the recording failed; the error names the file.
+    #[error(transparent)]
+    Format(#[from] FormatError),
+    /// Stereo images were handed to a recording set up without cameras.
+    #[error("stereo images at {timestamp_ns} ns for a recording without cameras")]
+    NoCameras {
+        /// The images' timestamp, ns.
+        timestamp_ns: i64,
+    },
+    /// The thread of a [`crate::record::BackgroundRecorder`] stopped before
+    /// the flight ended; its `finish` returns the thread's own error.
+    #[error("the recording thread stopped early")]
+    Stopped,
+    /// The thread of a [`crate::record::BackgroundRecorder`] panicked.
+    #[error("the recording thread panicked")]
+    Panicked,
+    /// A recorder outside this crate failed, such as the VIO a flight is
+    /// fed to.
+    #[error(transparent)]
+    Other(Box<dyn std::error::Error + Send + Sync>),
+}
+
+impl RecorderError {
+    /// Wraps the error of a recorder outside this crate.
+    pub fn other(error: impl std::error::Error + Send + Sync + 'static) -> Self {
+        Self::Other(Box::new(error))
+    }
 }
 
 /// Receives a flight's samples as they are produced.
 pub trait Recorder {
     /// One IMU sample.
-    fn imu(&mut self, sample: &ImuSample) -> Result<(), String>;
+    fn imu(&mut self, sample: &ImuSample) -> Result<(), RecorderError>;
     /// One ground-truth state, with the reference pose at the same instant
     /// when the vehicle tracks one.
     fn groundtruth(
         &mut self,
         state: &GroundTruthState,
         reference: Option<&PoseStamped>,
-    ) -> Result<(), String>;
+    ) -> Result<(), RecorderError>;
     /// One stereo pair (not called for dropped frames).
-    fn stereo(&mut self, images: &StereoImages) -> Result<(), String>;
+    fn stereo(&mut self, images: &StereoImages) -> Result<(), RecorderError>;
 }
 
 /// A whole flight kept in memory.
@@ -182,7 +215,7 @@ pub struct Recording {
 }
 
 impl Recorder for Recording {
-    fn imu(&mut self, sample: &ImuSample) -> Result<(), String> {
+    fn imu(&mut self, sample: &ImuSample) -> Result<(), RecorderError> {
         self.imu.push(*sample);
         Ok(())
     }
@@ -191,13 +224,13 @@ impl Recorder for Recording {
         &mut self,
         state: &GroundTruthState,
         reference: Option<&PoseStamped>,
-    ) -> Result<(), String> {
+    ) -> Result<(), RecorderError> {
         self.groundtruth.push(*state);
         self.reference.extend(reference.copied());
         Ok(())
     }
 
-    fn stereo(&mut self, images: &StereoImages) -> Result<(), String> {
+    fn stereo(&mut self, images: &StereoImages) -> Result<(), RecorderError> {
         self.frames.push(images.clone());
         Ok(())
     }
@@ -369,7 +402,7 @@ pub fn fly_for(
             let (sample, carried) = imu.sample(&kinematics, timestamp_ns);
             biases = carried;
             if let Some(faulted) = effects.apply(&sample) {
-                recorder.imu(&faulted).map_err(FlightError::Recorder)?;
+                recorder.imu(&faulted)?;
             }
             imu_index += 1;
         }
@@ -382,15 +415,13 @@ pub fn fly_for(
                 accel_bias: biases.accel + effects.accel_bias_offset,
             };
             let reference = reference.map(|r| reference_pose(timestamp_ns, &r));
-            recorder
-                .groundtruth(&truth, reference.as_ref())
-                .map_err(FlightError::Recorder)?;
+            recorder.groundtruth(&truth, reference.as_ref())?;
         }
         if let Some(camera) = camera.as_mut() {
             camera.push_pose(timestamp_ns, kinematics.world_from_body);
             while let Some(outcome) = camera.poll(&injector, &planned_camera)? {
                 if let FrameOutcome::Taken(images) = outcome {
-                    recorder.stereo(&images).map_err(FlightError::Recorder)?;
+                    recorder.stereo(&images)?;
                 }
             }
         }

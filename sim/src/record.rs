@@ -40,7 +40,7 @@ use muse_core::formats::yaml::{
 use muse_core::lie::SE3;
 
 use crate::camera::StereoImages;
-use crate::flight::Recorder;
+use crate::flight::{Recorder, RecorderError};
 use crate::imu::ImuSpec;
 
 /// Errors while setting up or finishing a dataset folder.
@@ -215,36 +215,31 @@ impl EurocRecorder {
 }
 
 impl Recorder for EurocRecorder {
-    fn imu(&mut self, sample: &ImuSample) -> Result<(), String> {
-        self.imu.push(sample).map_err(|e| e.to_string())
+    fn imu(&mut self, sample: &ImuSample) -> Result<(), RecorderError> {
+        Ok(self.imu.push(sample)?)
     }
 
     fn groundtruth(
         &mut self,
         state: &GroundTruthState,
         reference: Option<&PoseStamped>,
-    ) -> Result<(), String> {
-        self.groundtruth.push(state).map_err(|e| e.to_string())?;
-        self.groundtruth_tum
-            .push(&PoseStamped {
-                timestamp_ns: state.timestamp_ns,
-                world_from_body: state.world_from_body,
-            })
-            .map_err(|e| e.to_string())?;
+    ) -> Result<(), RecorderError> {
+        self.groundtruth.push(state)?;
+        self.groundtruth_tum.push(&PoseStamped {
+            timestamp_ns: state.timestamp_ns,
+            world_from_body: state.world_from_body,
+        })?;
         if let Some(reference) = reference {
             self.references += 1;
-            self.reference_tum
-                .push(reference)
-                .map_err(|e| e.to_string())?;
+            self.reference_tum.push(reference)?;
         }
         Ok(())
     }
 
-    fn stereo(&mut self, images: &StereoImages) -> Result<(), String> {
-        let cameras = self
-            .cameras
-            .as_mut()
-            .ok_or("stereo images for a recording without cameras")?;
+    fn stereo(&mut self, images: &StereoImages) -> Result<(), RecorderError> {
+        let cameras = self.cameras.as_mut().ok_or(RecorderError::NoCameras {
+            timestamp_ns: images.timestamp_ns,
+        })?;
         let filename = euroc_image_filename(images.timestamp_ns);
         for (eye, (camera, image)) in [
             (EurocCamera::Cam0, &images.left),
@@ -253,11 +248,8 @@ impl Recorder for EurocRecorder {
         .into_iter()
         .enumerate()
         {
-            write_gray_png(self.paths.camera_image(camera, &filename), image)
-                .map_err(|e| e.to_string())?;
-            cameras[eye]
-                .push(images.timestamp_ns, &filename)
-                .map_err(|e| e.to_string())?;
+            write_gray_png(self.paths.camera_image(camera, &filename), image)?;
+            cameras[eye].push(images.timestamp_ns, &filename)?;
         }
         Ok(())
     }
@@ -320,9 +312,9 @@ const BACKGROUND_QUEUE: usize = 8;
 /// overlaps with the simulation (on the machine's second core). Samples
 /// arrive in order, so the files are the same as with the recorder inline.
 pub struct BackgroundRecorder<R: Recorder + Send + 'static> {
-    sender: Option<SyncSender<Vec<Sample>>>,
+    sender: SyncSender<Vec<Sample>>,
     batch: Vec<Sample>,
-    worker: JoinHandle<Result<R, String>>,
+    worker: JoinHandle<Result<R, RecorderError>>,
 }
 
 impl<R: Recorder + Send + 'static> BackgroundRecorder<R> {
@@ -331,7 +323,7 @@ impl<R: Recorder + Send + 'static> BackgroundRecorder<R> {
         let (sender, receiver) = sync_channel(BACKGROUND_QUEUE);
         let worker = std::thread::spawn(move || drain(recorder, receiver));
         Self {
-            sender: Some(sender),
+            sender,
             batch: Vec::with_capacity(BACKGROUND_BATCH),
             worker,
         }
@@ -339,16 +331,16 @@ impl<R: Recorder + Send + 'static> BackgroundRecorder<R> {
 
     /// Waits for every sample to be recorded and hands the recorder back,
     /// or the first error it met.
-    pub fn finish(mut self) -> Result<R, String> {
+    pub fn finish(mut self) -> Result<R, RecorderError> {
         // A send error means the worker stopped early; joining reports why.
         let _ = self.flush();
-        self.sender = None;
-        self.worker
-            .join()
-            .map_err(|_| "the recording thread panicked".to_string())?
+        let Self { sender, worker, .. } = self;
+        // Closing the channel ends the worker's loop.
+        drop(sender);
+        worker.join().map_err(|_| RecorderError::Panicked)?
     }
 
-    fn send(&mut self, sample: Sample) -> Result<(), String> {
+    fn send(&mut self, sample: Sample) -> Result<(), RecorderError> {
         self.batch.push(sample);
         if self.batch.len() >= BACKGROUND_BATCH {
             self.flush()?;
@@ -356,18 +348,18 @@ impl<R: Recorder + Send + 'static> BackgroundRecorder<R> {
         Ok(())
     }
 
-    fn flush(&mut self) -> Result<(), String> {
-        let sender = self.sender.as_ref().ok_or("recorder already finished")?;
+    fn flush(&mut self) -> Result<(), RecorderError> {
         let batch = std::mem::replace(&mut self.batch, Vec::with_capacity(BACKGROUND_BATCH));
         // A closed channel means the worker stopped on an error, which
         // `finish` reports; here the flight only learns that it must stop.
-        sender
-            .send(batch)
-            .map_err(|_| "the recording thread stopped; see its error".to_string())
+        self.sender.send(batch).map_err(|_| RecorderError::Stopped)
     }
 }
 
-fn drain<R: Recorder>(mut recorder: R, receiver: Receiver<Vec<Sample>>) -> Result<R, String> {
+fn drain<R: Recorder>(
+    mut recorder: R,
+    receiver: Receiver<Vec<Sample>>,
+) -> Result<R, RecorderError> {
     for sample in receiver.into_iter().flatten() {
         match sample {
             Sample::Imu(s) => recorder.imu(&s)?,
@@ -381,7 +373,7 @@ fn drain<R: Recorder>(mut recorder: R, receiver: Receiver<Vec<Sample>>) -> Resul
 }
 
 impl<R: Recorder + Send + 'static> Recorder for BackgroundRecorder<R> {
-    fn imu(&mut self, sample: &ImuSample) -> Result<(), String> {
+    fn imu(&mut self, sample: &ImuSample) -> Result<(), RecorderError> {
         self.send(Sample::Imu(*sample))
     }
 
@@ -389,11 +381,11 @@ impl<R: Recorder + Send + 'static> Recorder for BackgroundRecorder<R> {
         &mut self,
         state: &GroundTruthState,
         reference: Option<&PoseStamped>,
-    ) -> Result<(), String> {
+    ) -> Result<(), RecorderError> {
         self.send(Sample::Groundtruth(*state, reference.copied()))
     }
 
-    fn stereo(&mut self, images: &StereoImages) -> Result<(), String> {
+    fn stereo(&mut self, images: &StereoImages) -> Result<(), RecorderError> {
         // Images go at once, so their encoding overlaps the next render.
         self.batch.push(Sample::Stereo(Box::new(images.clone())));
         self.flush()
@@ -423,6 +415,70 @@ mod tests {
                 .iter()
                 .enumerate()
                 .all(|(k, s)| s.timestamp_ns == k as i64)
+        );
+    }
+
+    fn imu_at(timestamp_ns: i64) -> ImuSample {
+        ImuSample {
+            timestamp_ns,
+            gyro: nalgebra::Vector3::zeros(),
+            accel: nalgebra::Vector3::new(0.0, 0.0, 9.81),
+        }
+    }
+
+    #[test]
+    fn a_failing_background_recorder_hands_back_the_write_error_naming_the_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let recorder = EurocRecorder::create(dir.path(), &ImuSpec::default(), None, &[]).unwrap();
+        let mut background = BackgroundRecorder::spawn(recorder);
+        // The second sample repeats the first one's time, which the IMU
+        // table refuses.
+        background.imu(&imu_at(5)).unwrap();
+        background.imu(&imu_at(5)).unwrap();
+        let Err(error) = background.finish() else {
+            panic!("a repeated timestamp was recorded");
+        };
+        let RecorderError::Format(format) = &error else {
+            panic!("not a write error: {error}");
+        };
+        assert!(format.path().ends_with("mav0/imu0/data.csv"), "{error}");
+        assert!(
+            matches!(
+                format.kind(),
+                muse_core::formats::FormatErrorKind::TimeNotIncreasing { .. }
+            ),
+            "{error}"
+        );
+    }
+
+    #[test]
+    fn stereo_images_for_a_recording_without_cameras_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut recorder =
+            EurocRecorder::create(dir.path(), &ImuSpec::default(), None, &[]).unwrap();
+        let image = muse_core::data::GrayImage {
+            width: 2,
+            height: 2,
+            pixels: vec![0; 4],
+        };
+        let images = StereoImages {
+            frame_index: 0,
+            timestamp_ns: 50_000_000,
+            exposure_mid_ns: 50_000_000,
+            exposure_ms: 1.0,
+            subframes: 1,
+            left: image.clone(),
+            right: image,
+        };
+        let error = recorder.stereo(&images).unwrap_err();
+        assert!(
+            matches!(
+                error,
+                RecorderError::NoCameras {
+                    timestamp_ns: 50_000_000
+                }
+            ),
+            "{error}"
         );
     }
 
