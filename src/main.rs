@@ -334,6 +334,40 @@ fn run_render(args: &RenderArgs) -> Result<()> {
     Ok(())
 }
 
+/// Removes the unfinished outputs (the hidden staging folders and temporary
+/// files of [`muse_core::formats::atomic`]) when SIGINT or SIGTERM arrives,
+/// then exits with 128 + the signal's number (130, 143), as a shell reports
+/// a process the signal ended. The outputs' destructors, which remove them
+/// when a command fails, do not run when a signal ends the process.
+#[cfg(unix)]
+fn remove_unfinished_outputs_on_signals() -> Result<()> {
+    use muse_core::formats::atomic::remove_unfinished;
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    let mut signals = signal_hook::iterator::Signals::new([SIGINT, SIGTERM])
+        .context("listening for SIGINT and SIGTERM")?;
+    std::thread::Builder::new()
+        .name("signals".to_string())
+        .spawn(move || {
+            if let Some(signal) = signals.forever().next() {
+                // Held until the exit: no output is created or committed
+                // after the removal.
+                let removal = remove_unfinished();
+                for path in removal.removed() {
+                    eprintln!("interrupted: removed the unfinished {}", path.display());
+                }
+                for (path, error) in removal.failed() {
+                    eprintln!(
+                        "interrupted: cannot remove the unfinished {}: {error}",
+                        path.display()
+                    );
+                }
+                std::process::exit(128 + signal);
+            }
+        })
+        .context("starting the thread that takes SIGINT and SIGTERM")?;
+    Ok(())
+}
+
 fn main() -> ExitCode {
     // Mesa's Vulkan loader complains on stderr when XDG_RUNTIME_DIR is unset
     // (as in containers and CI); any writable folder silences it.
@@ -343,6 +377,10 @@ fn main() -> ExitCode {
     }
     keep_freed_memory();
     let cli = Cli::parse();
+    #[cfg(unix)]
+    if let Err(e) = remove_unfinished_outputs_on_signals() {
+        eprintln!("warning: {e:#}; an interrupted command may leave hidden unfinished outputs");
+    }
     let result = match &cli.command {
         Command::Generate(args) => run_generate(args),
         Command::Render(args) => run_render(args),

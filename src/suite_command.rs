@@ -3,8 +3,10 @@
 //!
 //! A run folder is complete when it exists: `generate` writes each run into
 //! a hidden sibling and renames it into place only once every file is
-//! written, so an interrupted run leaves nothing at `OUT/<run name>/` (and
-//! its hidden leftover is cleared when the run is generated again). A run
+//! written, so an interrupted run leaves nothing at `OUT/<run name>/`. SIGINT
+//! and SIGTERM remove the hidden siblings of the runs under way before the
+//! process exits (`src/main.rs`); what a killed run left is cleared when the
+//! run is generated again. A run
 //! whose folder exists is skipped if the folder's `scenario.toml` is the
 //! flight the suite asks for; a folder holding another flight is an error,
 //! reported before anything is generated, so that a changed suite never
