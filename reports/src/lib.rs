@@ -17,7 +17,12 @@ pub enum PlotError {
     Empty,
     /// The drawing backend failed (e.g. the file could not be written).
     #[error("cannot draw {path}: {message}")]
-    Draw { path: String, message: String },
+    Draw {
+        /// The SVG file being drawn, as given by the caller.
+        path: String,
+        /// The backend's own description of the failure.
+        message: String,
+    },
 }
 
 /// The series colours, in order (matplotlib's first four).
