@@ -47,13 +47,22 @@ pub enum ArenaError {
         "arena.size_m = {size_m:?} leaves no flight volume once the {wall_band_m} m wall band and {vertical_clearance_m} m clearances are taken off"
     )]
     TooSmall {
+        /// The room's inner size as given, x by y by z, m.
         size_m: [f64; 3],
+        /// The wall band as given, m (taken off each wall).
         wall_band_m: f64,
+        /// The floor and ceiling clearance as given, m.
         vertical_clearance_m: f64,
     },
     /// A size or margin is not a finite non-negative number.
     #[error("arena.{field} = {value} must be a finite number >= 0")]
-    BadValue { field: &'static str, value: f64 },
+    BadValue {
+        /// The [`ArenaSpec`] field, as its scenario key names it
+        /// (`size_m[1]` for one component).
+        field: &'static str,
+        /// The value it was given, m.
+        value: f64,
+    },
 }
 
 /// An axis-aligned box standing in the room (a crate, a table or a pillar).

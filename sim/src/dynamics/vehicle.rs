@@ -66,12 +66,26 @@ impl Default for VehicleParams {
 pub enum VehicleError {
     /// A parameter that must be positive and finite is not.
     #[error("vehicle.{field} = {value} must be a finite number > 0")]
-    NotPositive { field: &'static str, value: f64 },
+    NotPositive {
+        /// The [`VehicleParams`] field, as its scenario key names it
+        /// (`collision_half_extents_m[2]` for one component).
+        field: &'static str,
+        /// The value it was given, in the field's own unit.
+        value: f64,
+    },
     /// The speed limits are inverted or cannot lift the vehicle.
     #[error(
         "vehicle rotor speeds [{min}, {max}] rad/s cannot hover: hovering needs {hover:.1} rad/s per rotor"
     )]
-    CannotHover { min: f64, max: f64, hover: f64 },
+    CannotHover {
+        /// The lowest rotor speed allowed, rad/s.
+        min: f64,
+        /// The highest rotor speed allowed, rad/s.
+        max: f64,
+        /// The rotor speed at which four rotors carry the vehicle's weight,
+        /// rad/s; it must lie strictly between `min` and `max`.
+        hover: f64,
+    },
 }
 
 impl VehicleParams {
