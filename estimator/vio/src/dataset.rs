@@ -21,7 +21,9 @@ pub enum DatasetError {
     /// A `sensor.yaml` is not the kind of sensor its folder should hold.
     #[error("{path}: expected a {expected} sensor")]
     WrongSensor {
+        /// The `sensor.yaml` that was read.
         path: PathBuf,
+        /// The `sensor_type` the folder needs (`"camera"` or `"imu"`).
         expected: &'static str,
     },
     /// The cameras share no frame.

@@ -114,7 +114,7 @@ impl Draws {
 /// RANSAC over triples of matches; `threshold` on the reprojection error
 /// (normalised units), `seed` fixes the draws. The best hypothesis is
 /// refitted on its inliers; the final inliers also pass `depth_gate` on
-/// [`depth_disagreement`] (chi-square, 3 DoF; infinite to skip it).
+/// `depth_disagreement` (chi-square, 3 DoF; infinite to skip it).
 /// `None` with fewer than 6 matches or no hypothesis with at least 5
 /// inliers.
 pub fn estimate_motion(

@@ -167,15 +167,22 @@ pub enum VioError {
     /// Samples or frames went back in time.
     #[error("{what} at {timestamp_ns} ns arrived after {previous_ns} ns")]
     OutOfOrder {
+        /// Which stream went back (`"IMU sample"` or `"camera frame"`).
         what: &'static str,
+        /// Time of the refused sample or frame, ns.
         timestamp_ns: i64,
+        /// Time of the last one accepted on that stream, ns; the refused
+        /// one is at or before it.
         previous_ns: i64,
     },
     /// A parameter is out of range.
     #[error("vio.{field} = {value} is invalid: {expected}")]
     Param {
+        /// The field of [`VioParams`], as its TOML key names it.
         field: &'static str,
+        /// The value it was given, in the field's own unit.
         value: f64,
+        /// What the field accepts, in words.
         expected: &'static str,
     },
 }

@@ -46,8 +46,8 @@ pub use params::{FrontendParams, StereoMatcher};
 use self::detection::GridDetector;
 use self::pyramid::ImagePyramid;
 use self::stereo::RowNcc;
-use muse_core::data::GrayImage;
 use crate::camera_model::{StereoRig, Triangulated};
+use muse_core::data::GrayImage;
 
 /// Lucas-Kanade's window side, pixels: the only size kornia-imgproc 0.2
 /// supports.

@@ -11,8 +11,8 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::*;
-use muse_core::lie::SE3;
 use crate::camera_model::CameraModel;
+use muse_core::lie::SE3;
 
 /// The simulator's image width, pixels.
 const WIDTH: u32 = 376;
