@@ -21,9 +21,9 @@
 use nalgebra::Matrix6;
 use serde::{Deserialize, Serialize};
 
-use crate::records::flight::FlightRecord;
-use crate::network::model::{Recalibration, floored_cholesky};
 use crate::inference::predict::MuseEstimator;
+use crate::network::model::{Recalibration, floored_cholesky};
+use crate::records::flight::FlightRecord;
 use crate::records::window::{StreamInputs, WINDOW_FRAMES, Window, cut_window};
 use muse_core::metrics::nees::POSE_DOF;
 use muse_core::metrics::uncertainty::{
@@ -369,8 +369,8 @@ pub fn calibration_table(scores: &[MethodScore]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::network::model::CovarianceBase;
     use crate::inference::predict::untrained_estimator;
+    use crate::network::model::CovarianceBase;
     use crate::records::synthetic::mis_scaled_flight;
 
     fn metrics_with(

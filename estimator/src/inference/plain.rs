@@ -12,8 +12,8 @@
 //! convolution and scan do, so each weight is read once for three tokens.
 //! The scan state is kept state-major (`[state][inner]`, as the window
 //! kernel's forward), so its loops run over the 256 channels and
-//! vectorise, as do the activations (built on [`exp_nonpositive`], with
-//! no library call).
+//! vectorise, as do the activations (built on the scan kernel's
+//! `exp_nonpositive`, with no library call).
 //!
 //! On a window it gives burn's forward pass ([`Muse::forward`]) to float
 //! rounding (a test checks 1e-5 in each layout, mode and a choice of
@@ -22,14 +22,14 @@
 //! odometry tokens, a third of them. [`crate::inference::predict::MuseEstimator`]
 //! runs it for every window on the CPU.
 
+use crate::kernels::scan::kernel::{exp_nonpositive, lane_dot, sigmoid, softplus, transpose};
 use crate::network::mamba::{CONV_KERNEL, MambaBlock};
 use crate::network::model::{Decoder, Encoder, Muse, TokenLayout};
-use crate::kernels::scan::kernel::{exp_nonpositive, lane_dot, sigmoid, softplus, transpose};
-use muse_core::simd::{Simd, with_simd};
 use crate::records::window::SKIP_FEATURE_DIM;
 use burn::module::Param;
 use burn::nn::Linear;
 use burn::tensor::Tensor;
+use muse_core::simd::{Simd, with_simd};
 use std::ops::Range;
 
 /// A tensor's values, row-major.
@@ -702,12 +702,12 @@ fn run_tokens(
 mod tests {
     use super::*;
     use crate::compute::seeded;
-    use crate::records::inputs::{batch, fit_normalisation};
+    use crate::kernels::scan::kernel::worst_activation_errors;
     use crate::network::mamba::MambaConfig;
     use crate::network::model::{
         CovarianceBase, Modalities, ModelSpec, MuseConfig, MuseMode, randomise_final_layers,
     };
-    use crate::kernels::scan::kernel::worst_activation_errors;
+    use crate::records::inputs::{batch, fit_normalisation};
     use crate::records::synthetic::mis_scaled_flight;
     use crate::records::window::{StreamInputs, cut_window};
     use burn::tensor::Device;

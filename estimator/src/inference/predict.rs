@@ -9,13 +9,13 @@ use nalgebra::Matrix6;
 use rayon::prelude::*;
 
 use crate::compute::ComputeDevice;
-use crate::records::flight::FlightRecord;
-use crate::records::inputs::batch;
+use crate::inference::plain::{PlainMuse, PlainOutput, values};
 use crate::network::ldl::LDL_DIM;
 use crate::network::model::{Muse, MuseConfig, MuseInput, Recalibration};
-use crate::inference::plain::{PlainMuse, PlainOutput, values};
-use crate::training::train::{ModelDir, TrainError, load_model};
+use crate::records::flight::FlightRecord;
+use crate::records::inputs::batch;
 use crate::records::window::{WINDOW_FRAMES, Window, cut_window};
+use crate::training::train::{ModelDir, TrainError, load_model};
 use muse_core::lie::{SE3, se3};
 use muse_core::metrics::uncertainty::Gaussian6;
 
@@ -254,9 +254,10 @@ pub(crate) fn untrained_estimator(
         inputs,
         covariance_base: base,
     };
-    let empirical =
-        crate::inference::evaluation::EmpiricalCovariances::fit(windows).expect("windows of one length");
-    let normalisation = crate::records::inputs::fit_normalisation_for(windows, inputs, base, &empirical);
+    let empirical = crate::inference::evaluation::EmpiricalCovariances::fit(windows)
+        .expect("windows of one length");
+    let normalisation =
+        crate::records::inputs::fit_normalisation_for(windows, inputs, base, &empirical);
     let config = MuseConfig::paper(spec, normalisation, "test".into());
     let model = seeded(&Device::flex(), 0, |device| config.init(device));
     MuseEstimator::new(model, config)

@@ -13,10 +13,10 @@
 //! every [`crate::records::window::WINDOW_FRAMES`] frames (or sooner) to keep the
 //! inputs in the range the model was trained on.
 
+use crate::inference::plain::{BlockState, PlainMuse};
+use crate::network::model::{CovarianceBase, Muse, MuseConfig, Normalisation, TokenLayout};
 use crate::records::flight::FrameRecord;
 use crate::records::inputs::standardised;
-use crate::network::model::{CovarianceBase, Muse, MuseConfig, Normalisation, TokenLayout};
-use crate::inference::plain::{BlockState, PlainMuse};
 use crate::records::window::{AnchorFrame, StreamInputs};
 use muse_core::metrics::uncertainty::Gaussian6;
 
@@ -103,10 +103,10 @@ impl MuseStream {
 mod tests {
     use super::*;
     use crate::inference::evaluation::EmpiricalCovariances;
-    use crate::records::inputs::fit_normalisation_for;
+    use crate::inference::predict::MuseEstimator;
     use crate::network::mamba::MambaConfig;
     use crate::network::model::{Modalities, ModelSpec, MuseMode, randomise_final_layers};
-    use crate::inference::predict::MuseEstimator;
+    use crate::records::inputs::fit_normalisation_for;
     use crate::records::synthetic::mis_scaled_flight;
     use crate::records::window::{Window, cut_window};
 

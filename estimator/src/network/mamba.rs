@@ -20,8 +20,8 @@ use burn::tensor::{Device, Distribution, Int, Tensor, s};
 use serde::{Deserialize, Serialize};
 
 use crate::kernels::conv::causal_conv_silu;
-use crate::network::dense::{dense, linear_tokens};
 use crate::kernels::scan::selective_scan;
+use crate::network::dense::{dense, linear_tokens};
 
 /// Kernel size of the causal depthwise convolution.
 pub const CONV_KERNEL: usize = 4;

@@ -133,6 +133,9 @@ pub enum FlightLoadError {
         /// Frames of the flight.
         frames: usize,
     },
+    /// [`flight_name`] found no name for the run folder (given path): its
+    /// path, even canonicalised, ends in no component (`/`), the folder
+    /// cannot be canonicalised, or its name is not UTF-8.
     #[error("{0}: the run folder has no name to call the flight by")]
     Unnamed(PathBuf),
 }

@@ -19,8 +19,8 @@
 
 use burn::tensor::{Tensor, s};
 
-use crate::records::inputs::CovarianceBaseTensors;
 use crate::network::ldl::negative_log_likelihood;
+use crate::records::inputs::CovarianceBaseTensors;
 
 /// The smoothness weight `lambda_s` of the paper.
 pub const SMOOTHNESS_WEIGHT: f64 = 100.0;

@@ -4,16 +4,16 @@
 //! walking with phones), so the network is trained on generated flights.
 //!
 //! Input: the [`INERTIAL_WINDOW_SAMPLES`] samples of the last
-//! [`INERTIAL_WINDOW_NS`] before a time (resampled like
-//! [`crate::records::flight::resample_imu`], gaps as zeros with validity 0),
-//! channels gyro / [`GYRO_SCALE`], accelerometer / [`ACCEL_SCALE`] and
-//! validity. Network: a stride-2 7-tap stem, three basic residual blocks
-//! (32, 64, 128 channels; the last two halve the length), each convolution
-//! followed by group normalisation (in place of RoNIN's batch norm, so that
-//! training and inference compute the same function), global average
-//! pooling to [`INERTIAL_FEATURE_DIM`] features, and a linear velocity
-//! head. Target: `v_body = R_wb^T v_world` at the window's end, m/s.
-//! MUSE takes the pooled features of the frozen network.
+//! [`INERTIAL_WINDOW_NS`] before a time (resampled like `resample_imu` of
+//! [`crate::records::flight`], gaps as zeros with validity 0), channels
+//! gyro / [`GYRO_SCALE`], accelerometer / [`ACCEL_SCALE`] and validity.
+//! Network: a stride-2 7-tap stem, three basic residual blocks (32, 64, 128
+//! channels; the last two halve the length), each convolution followed by
+//! group normalisation (in place of RoNIN's batch norm, so that training
+//! and inference compute the same function), global average pooling to
+//! [`INERTIAL_FEATURE_DIM`] features, and a linear velocity head. Target:
+//! `v_body = R_wb^T v_world` at the window's end, m/s. MUSE takes the
+//! pooled features of the frozen network.
 
 use burn::module::Module;
 use burn::nn::conv::{Conv1d, Conv1dConfig};

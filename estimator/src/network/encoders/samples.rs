@@ -4,12 +4,12 @@
 
 use std::path::{Path, PathBuf};
 
+use crate::records::flight::{flight_name, imu_period_ns, resample_imu};
 use muse_core::formats::FormatError;
 use muse_core::formats::euroc::{
     EurocCamera, EurocPaths, read_camera_csv, read_groundtruth_csv, read_imu_csv,
 };
 use muse_core::formats::image::read_gray_png;
-use crate::records::flight::{flight_name, imu_period_ns, resample_imu};
 
 use super::inertial::{INERTIAL_WINDOW_NS, INERTIAL_WINDOW_SAMPLES, VelocitySample};
 use super::keypoint::{KeypointLabeller, KeypointLabels, Thumbnail};
