@@ -36,11 +36,13 @@ pub enum ComputeError {
         "this build of muse has no GPU backend: rebuild it with `cargo build --release --features wgpu`"
     )]
     NotBuilt,
-    /// wgpu found no adapter, or could not open it.
+    /// wgpu found no adapter, or could not open it (shared: the first
+    /// attempt's error is the answer to every later one).
+    #[cfg(feature = "wgpu")]
     #[error(
         "no wgpu adapter could be opened ({0}): install a GPU driver, or Mesa's software Vulkan driver (apt install mesa-vulkan-drivers libvulkan1)"
     )]
-    NoAdapter(String),
+    NoAdapter(#[source] std::sync::Arc<burn::tensor::wgpu::WgpuInitError>),
 }
 
 impl FromStr for ComputeDevice {
@@ -75,16 +77,15 @@ impl ComputeDevice {
 }
 
 /// The wgpu device, opened on first use: burn's wgpu runtime can be set up
-/// once a process, so the first outcome is kept.
+/// once a process, so the first outcome is kept (its error behind an `Arc`,
+/// as burn's is not `Clone`).
 #[cfg(feature = "wgpu")]
 fn wgpu_device() -> Result<Device, ComputeError> {
-    static OPENED: std::sync::OnceLock<Result<Device, String>> = std::sync::OnceLock::new();
+    use std::sync::{Arc, OnceLock};
+    static OPENED: OnceLock<Result<Device, Arc<burn::tensor::wgpu::WgpuInitError>>> =
+        OnceLock::new();
     OPENED
-        .get_or_init(|| {
-            Device::wgpu_options()
-                .init()
-                .map_err(|error| error.to_string())
-        })
+        .get_or_init(|| Device::wgpu_options().init().map_err(Arc::new))
         .clone()
         .map_err(ComputeError::NoAdapter)
 }

@@ -9,6 +9,7 @@ use std::time::Instant;
 
 use muse_core::data::{GroundTruthState, ImuSample, PoseStamped};
 use muse_core::lie::SE3;
+use muse_reports::PlotError;
 use muse_reports::trajectory_plot::{Series, write_trajectory_svg};
 use muse_sim::camera::StereoImages;
 use muse_sim::faults::{FaultError, FaultInjector};
@@ -27,13 +28,39 @@ pub enum GenerateError {
     Scenario(#[from] ScenarioError),
     /// The flight failed.
     #[error("flight of scenario {name}: {source}")]
-    Flight { name: String, source: FlightError },
-    /// Writing the dataset failed.
+    Flight {
+        /// The scenario's name.
+        name: String,
+        /// Why the flight stopped.
+        source: FlightError,
+    },
+    /// Setting up, finishing or committing the dataset folder failed.
     #[error(transparent)]
     Record(#[from] RecordError),
-    /// Writing an extra file failed.
-    #[error("cannot write {path}: {message}")]
-    Write { path: PathBuf, message: String },
+    /// The thread writing the dataset's sensor files failed.
+    #[error("cannot write the dataset {path}: {source}")]
+    Recording {
+        /// The folder being written.
+        path: PathBuf,
+        /// The recorder's error (a file error names the file).
+        source: RecorderError,
+    },
+    /// Writing the resolved `scenario.toml` failed.
+    #[error("cannot write {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The operating system's error.
+        source: std::io::Error,
+    },
+    /// Drawing `trajectory.svg` failed.
+    #[error("cannot write the plot {path}: {source}")]
+    Plot {
+        /// The file.
+        path: PathBuf,
+        /// The plotter's error.
+        source: PlotError,
+    },
 }
 
 /// What a generate run produced.
@@ -194,9 +221,9 @@ pub fn generate(
     )?);
     let mut tally = Tally::default();
     let flown = fly(&spec, &motion, &mut Both(&mut euroc, &mut tally), progress);
-    let written = euroc.finish().map_err(|error| GenerateError::Write {
+    let written = euroc.finish().map_err(|source| GenerateError::Recording {
         path: root.clone(),
-        message: error.to_string(),
+        source,
     });
     flown.map_err(|source| GenerateError::Flight {
         name: scenario.name.clone(),
@@ -204,13 +231,13 @@ pub fn generate(
     })?;
     written?.finish()?;
 
-    let write_error = |path: &Path, message: String| GenerateError::Write {
-        path: path.to_path_buf(),
-        message,
-    };
     let scenario_path = root.join("scenario.toml");
-    std::fs::write(&scenario_path, flown_scenario(scenario).to_toml())
-        .map_err(|e| write_error(&scenario_path, e.to_string()))?;
+    std::fs::write(&scenario_path, flown_scenario(scenario).to_toml()).map_err(|source| {
+        GenerateError::Io {
+            path: scenario_path.clone(),
+            source,
+        }
+    })?;
     let plot_path = root.join("trajectory.svg");
     let [lx, ly, _] = spec.arena.spec.size_m;
     let mut series = vec![Series {
@@ -229,7 +256,10 @@ pub fn generate(
         &series,
         Some([-lx / 2.0, lx / 2.0, -ly / 2.0, ly / 2.0]),
     )
-    .map_err(|e| write_error(&plot_path, e.to_string()))?;
+    .map_err(|source| GenerateError::Plot {
+        path: plot_path.clone(),
+        source,
+    })?;
 
     let path = dataset.commit()?;
     Ok(GenerateSummary {

@@ -15,7 +15,12 @@ pub enum RenderFrameError {
     Scenario(#[from] ScenarioError),
     /// The time asked for is outside the flight.
     #[error("--time {time_s} s is outside the flight (0 to {duration_s} s)")]
-    Time { time_s: f64, duration_s: f64 },
+    Time {
+        /// The time asked for, s.
+        time_s: f64,
+        /// The flight's duration, s.
+        duration_s: f64,
+    },
     /// The flight up to the frame failed.
     #[error(transparent)]
     Flight(#[from] FlightError),

@@ -5,11 +5,11 @@
 //! it), as it would from the `sensor.yaml` files.
 
 use muse_core::data::{GroundTruthState, ImuSample, PoseStamped};
-use muse_vio::camera_model::{CameraModel, StereoRig};
-use muse_vio::odometry::{Vio, VioCalibration, VioError, VioEstimate, VioParams};
 use muse_sim::camera::StereoImages;
 use muse_sim::faults::FaultError;
 use muse_sim::flight::{FlightError, FlightSpec, Recorder, RecorderError, fly};
+use muse_vio::camera_model::{CameraModel, StereoRig};
+use muse_vio::odometry::{Vio, VioCalibration, VioError, VioEstimate, VioParams};
 
 use crate::generate::camera_calibrations;
 use crate::scenario::{Scenario, ScenarioError};
@@ -29,9 +29,15 @@ pub enum RunError {
     /// The VIO refused its configuration.
     #[error(transparent)]
     Vio(#[from] VioError),
-    /// The flight failed.
+    /// The flight failed, or the VIO failed on what it flew: a VIO error
+    /// comes as the flight's recorder error.
     #[error("flight of scenario {name}: {source}")]
-    Flight { name: String, source: FlightError },
+    Flight {
+        /// The scenario's name.
+        name: String,
+        /// Why the flight stopped.
+        source: FlightError,
+    },
 }
 
 /// A flight and what the VIO made of it.

@@ -33,11 +33,11 @@ use serde::{Deserialize, Serialize};
 
 use muse_core::formats::FormatError;
 use muse_core::formats::tum::read_tum;
-use muse_sim::camera::rig::CameraSpec;
+use muse_sim::camera::rig::{CameraError, CameraSpec};
 use muse_sim::control::geometric::ControllerGains;
 use muse_sim::dynamics::arena::{Arena, ArenaError, ArenaSpec};
 use muse_sim::dynamics::vehicle::VehicleParams;
-use muse_sim::faults::FaultSchedule;
+use muse_sim::faults::{FaultError, FaultSchedule};
 use muse_sim::flight::{FlightSpec, Motion, Rates};
 use muse_sim::imu::ImuSpec;
 use muse_sim::render::LightingSpec;
@@ -150,18 +150,60 @@ pub enum ScenarioError {
     /// The file cannot be read.
     #[error("cannot read scenario {path}: {source}")]
     Read {
+        /// The scenario file.
         path: PathBuf,
+        /// The operating system's error.
         source: std::io::Error,
     },
-    /// The TOML does not parse or does not match the schema.
-    #[error("{origin}: {message}")]
-    Parse { origin: String, message: String },
-    /// A value is out of range.
-    #[error("{origin}: {message}")]
-    Invalid { origin: String, message: String },
+    /// The TOML does not parse or does not match the schema (toml's message
+    /// names the line, column and key).
+    #[error("{origin}: {}", .source.to_string().trim_end())]
+    Parse {
+        /// The file, or `builtin:NAME`.
+        origin: String,
+        /// toml's error.
+        source: toml::de::Error,
+    },
+    /// The room cannot be built.
+    #[error("{origin}: {source}")]
+    Arena {
+        /// The scenario, and its folder when it came from a file.
+        origin: String,
+        /// What is wrong with `[arena]`.
+        source: ArenaError,
+    },
+    /// The reference trajectory cannot be built in the room.
+    #[error("{origin}: trajectory: {source}")]
+    Trajectory {
+        /// The scenario, and its folder when it came from a file.
+        origin: String,
+        /// What is wrong with `[trajectory]`.
+        source: TrajectoryError,
+    },
+    /// A camera setting is out of range.
+    #[error("{origin}: {source}")]
+    Camera {
+        /// The scenario, and its folder when it came from a file.
+        origin: String,
+        /// What is wrong with `[camera]`.
+        source: CameraError,
+    },
+    /// The fault schedule does not fit the flight.
+    #[error("{origin}: {source}")]
+    Faults {
+        /// The scenario, and its folder when it came from a file.
+        origin: String,
+        /// What is wrong with `[[faults]]`.
+        source: FaultError,
+    },
     /// The replayed recording cannot be read.
     #[error("{origin}: trajectory.file: {source}")]
-    Recording { origin: String, source: FormatError },
+    Recording {
+        /// The scenario, and its folder when it came from a file.
+        origin: String,
+        /// The recording's read error (it names the file and line).
+        source: FormatError,
+    },
 }
 
 impl Scenario {
@@ -173,10 +215,11 @@ impl Scenario {
         origin: &str,
         base_dir: Option<&Path>,
     ) -> Result<Self, ScenarioError> {
-        let mut scenario: Scenario = toml::from_str(text).map_err(|e| ScenarioError::Parse {
-            origin: origin.to_string(),
-            message: e.to_string().trim_end().to_string(),
-        })?;
+        let mut scenario: Scenario =
+            toml::from_str(text).map_err(|source| ScenarioError::Parse {
+                origin: origin.to_string(),
+                source,
+            })?;
         scenario.base_dir = base_dir.map(Path::to_path_buf);
         Ok(scenario)
     }
@@ -204,13 +247,6 @@ impl Scenario {
         }
     }
 
-    fn invalid(&self, message: impl std::fmt::Display) -> ScenarioError {
-        ScenarioError::Invalid {
-            origin: self.origin(),
-            message: message.to_string(),
-        }
-    }
-
     /// The lighting of the scenario: `[lighting]` if given, else ceiling
     /// lights in a grid over the room.
     pub fn lighting(&self) -> LightingSpec {
@@ -221,7 +257,10 @@ impl Scenario {
 
     /// The arena of the scenario.
     pub fn arena(&self) -> Result<Arena, ScenarioError> {
-        Arena::new(self.arena.clone()).map_err(|e: ArenaError| self.invalid(e))
+        Arena::new(self.arena.clone()).map_err(|source| ScenarioError::Arena {
+            origin: self.origin(),
+            source,
+        })
     }
 
     /// Builds the flight: the room, the vehicle, the sensors and the motion
@@ -232,7 +271,10 @@ impl Scenario {
             self.vehicle.horizontal_radius_m(),
             self.vehicle.half_height_m(),
         );
-        let trajectory_error = |e: TrajectoryError| self.invalid(format_args!("trajectory: {e}"));
+        let trajectory_error = |source| ScenarioError::Trajectory {
+            origin: self.origin(),
+            source,
+        };
         let track = |t: Box<dyn Trajectory>| Motion::Track(t);
         let motion = match &self.trajectory {
             TrajectorySpec::Static(rest) => Motion::Rest {
@@ -278,11 +320,19 @@ impl Scenario {
             lighting: self.lighting(),
             faults: self.faults.clone(),
         };
-        self.camera.validate().map_err(|e| self.invalid(e))?;
+        self.camera
+            .validate()
+            .map_err(|source| ScenarioError::Camera {
+                origin: self.origin(),
+                source,
+            })?;
         let light_count = spec.lighting.lights.len();
         self.faults
             .validate(self.duration_s, light_count)
-            .map_err(|e| self.invalid(e))?;
+            .map_err(|source| ScenarioError::Faults {
+                origin: self.origin(),
+                source,
+            })?;
         Ok((spec, motion))
     }
 
@@ -443,6 +493,36 @@ mod tests {
         let scenario = parse(&format!("{MINIMAL}[arena]\nsize_m = [1.0, 1.0, 1.0]\n")).unwrap();
         let err = scenario.build().err().unwrap().to_string();
         assert!(err.contains("arena.size_m"), "{err}");
+    }
+
+    #[test]
+    fn errors_keep_the_error_that_refused_the_value() {
+        use std::error::Error;
+        let circle =
+            "name = \"t\"\nduration_s = 1.0\n[trajectory]\nkind = \"circle\"\nradius_m = -1.0\n";
+        let cases = [
+            ("a typo", parse(&format!("colour = 3\n{MINIMAL}")).err()),
+            ("a negative radius", parse(circle).unwrap().build().err()),
+            (
+                "a room too small",
+                parse(&format!("{MINIMAL}[arena]\nsize_m = [1.0, 1.0, 1.0]\n"))
+                    .unwrap()
+                    .build()
+                    .err(),
+            ),
+        ];
+        let mut kinds = Vec::new();
+        for (case, err) in cases {
+            let err = err.unwrap_or_else(|| panic!("{case} was accepted"));
+            assert!(err.source().is_some(), "{case}: {err:?} has no source");
+            kinds.push(match err {
+                ScenarioError::Parse { .. } => "parse",
+                ScenarioError::Trajectory { .. } => "trajectory",
+                ScenarioError::Arena { .. } => "arena",
+                other => panic!("{case}: {other:?}"),
+            });
+        }
+        assert_eq!(kinds, ["parse", "trajectory", "arena"]);
     }
 
     #[test]

@@ -59,7 +59,7 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 use toml::Spanned;
 
-use muse_sim::faults::{ExtrinsicErrorParams, Fault, FaultEffect, FaultSchedule};
+use muse_sim::faults::{ExtrinsicErrorParams, Fault, FaultEffect, FaultError, FaultSchedule};
 
 use crate::scenario::{BUILTIN, Scenario, ScenarioError, builtin};
 
@@ -117,15 +117,21 @@ pub enum SuiteError {
     },
     /// The TOML does not parse or does not match the schema (toml's message
     /// names the line, column and key).
-    #[error("{origin}: {message}")]
+    #[error("{origin}: {}", .source.to_string().trim_end())]
     Parse {
         /// The suite file.
         origin: String,
-        /// toml's message.
-        message: String,
+        /// toml's error.
+        source: toml::de::Error,
+    },
+    /// The suite has neither runs of its own nor `runs_from`.
+    #[error("{origin}: runs: a suite needs at least one [[runs]] table or runs_from")]
+    NoRuns {
+        /// The suite file.
+        origin: String,
     },
     /// A run is wrong: a duplicate name, an unknown scenario, a bad value.
-    #[error("{origin}:{line}: {field}: {message}")]
+    #[error("{origin}:{line}: {field}: {problem}")]
     Run {
         /// The suite file.
         origin: String,
@@ -134,8 +140,60 @@ pub enum SuiteError {
         /// The field, as `runs[INDEX].KEY`.
         field: String,
         /// What is wrong.
-        message: String,
+        #[source]
+        problem: RunProblem,
     },
+}
+
+/// What is wrong with one value of a suite file.
+#[derive(Debug, thiserror::Error)]
+pub enum RunProblem {
+    /// A value the suite's own checks refuse: a run name, a duration, a
+    /// scenario that is not built in, inheritance deeper than one level.
+    #[error("{0}")]
+    Invalid(String),
+    /// The run's scenario cannot be loaded or is invalid.
+    #[error(transparent)]
+    Scenario(Box<ScenarioError>),
+    /// The run's faults do not fit its flight.
+    #[error(transparent)]
+    Faults(#[from] FaultError),
+    /// With the rig's `calibration_error` added, a run's faults no longer
+    /// fit its flight.
+    #[error("run {run:?}: {source}")]
+    CalibratedFaults {
+        /// The run.
+        run: String,
+        /// What is wrong with its faults.
+        source: FaultError,
+    },
+    /// The suite `runs_from` names cannot be loaded.
+    #[error(transparent)]
+    RunsFrom(Box<SuiteError>),
+}
+
+impl From<String> for RunProblem {
+    fn from(message: String) -> Self {
+        Self::Invalid(message)
+    }
+}
+
+impl From<&str> for RunProblem {
+    fn from(message: &str) -> Self {
+        Self::Invalid(message.to_string())
+    }
+}
+
+impl From<ScenarioError> for RunProblem {
+    fn from(error: ScenarioError) -> Self {
+        Self::Scenario(Box::new(error))
+    }
+}
+
+impl From<SuiteError> for RunProblem {
+    fn from(error: SuiteError) -> Self {
+        Self::RunsFrom(Box::new(error))
+    }
 }
 
 /// The file as written, with the spans of the values that checks after
@@ -184,22 +242,22 @@ impl Locator<'_> {
         span: Range<usize>,
         index: usize,
         key: &str,
-        message: impl std::fmt::Display,
+        problem: impl Into<RunProblem>,
     ) -> SuiteError {
-        self.field_error(span, format!("runs[{index}].{key}"), message)
+        self.field_error(span, format!("runs[{index}].{key}"), problem)
     }
 
     fn field_error(
         &self,
         span: Range<usize>,
         field: String,
-        message: impl std::fmt::Display,
+        problem: impl Into<RunProblem>,
     ) -> SuiteError {
         SuiteError::Run {
             origin: self.origin.to_string(),
             line: self.line(span.start),
             field,
-            message: message.to_string(),
+            problem: problem.into(),
         }
     }
 }
@@ -232,9 +290,9 @@ impl Suite {
         base_dir: &Path,
         inheritance: Inheritance,
     ) -> Result<Self, SuiteError> {
-        let file: SuiteFile = toml::from_str(text).map_err(|e| SuiteError::Parse {
+        let file: SuiteFile = toml::from_str(text).map_err(|source| SuiteError::Parse {
             origin: origin.to_string(),
-            message: e.to_string().trim_end().to_string(),
+            source,
         })?;
         let at = Locator { text, origin };
         let mut runs = match (&file.runs_from, inheritance) {
@@ -270,9 +328,8 @@ impl Suite {
             runs.push(resolve(run, index, base_dir, &at)?);
         }
         if runs.is_empty() {
-            return Err(SuiteError::Parse {
+            return Err(SuiteError::NoRuns {
                 origin: origin.to_string(),
-                message: "runs: a suite needs at least one [[runs]] table or runs_from".to_string(),
             });
         }
         if let Some(error) = &file.calibration_error {
@@ -323,8 +380,9 @@ fn add_calibration_error(
     error: &Spanned<ExtrinsicErrorParams>,
     at: &Locator,
 ) -> Result<(), SuiteError> {
-    let problem =
-        |message: String| at.field_error(error.span(), "calibration_error".to_string(), message);
+    let problem = |problem: RunProblem| {
+        at.field_error(error.span(), "calibration_error".to_string(), problem)
+    };
     let scenario = &mut run.scenario;
     if scenario
         .faults
@@ -332,10 +390,10 @@ fn add_calibration_error(
         .iter()
         .any(|f| matches!(f.effect, FaultEffect::ExtrinsicError(_)))
     {
-        return Err(problem(format!(
+        return Err(problem(RunProblem::Invalid(format!(
             "run {:?} has an extrinsic_error of its own; a rig has one calibration",
             run.name
-        )));
+        ))));
     }
     scenario.faults.faults.push(Fault {
         start_s: 0.0,
@@ -347,7 +405,12 @@ fn add_calibration_error(
     scenario
         .faults
         .validate(scenario.duration_s, lights)
-        .map_err(|e| problem(format!("run {:?}: {e}", run.name)))
+        .map_err(|source| {
+            problem(RunProblem::CalibratedFaults {
+                run: run.name.clone(),
+                source,
+            })
+        })
 }
 
 /// Why `name` cannot be a run's folder name, if it cannot.
@@ -374,8 +437,7 @@ fn resolve(
     at: &Locator,
 ) -> Result<SuiteRun, SuiteError> {
     let reference = run.scenario.get_ref();
-    let scenario_error =
-        |e: ScenarioError| at.error(run.scenario.span(), index, "scenario", format!("{e}"));
+    let scenario_error = |e: ScenarioError| at.error(run.scenario.span(), index, "scenario", e);
     let is_file = reference.ends_with(".toml") || reference.contains('/');
     let (source, mut scenario) = if is_file {
         let path = base_dir.join(reference);
@@ -738,6 +800,34 @@ mod tests {
             assert!(err.contains(place), "{case}: {err}");
             assert!(err.contains(detail), "{case}: {err}");
         }
+    }
+
+    #[test]
+    fn suite_run_errors_keep_the_error_that_refused_the_run() {
+        let run = "[[runs]]\nname = \"a\"\nscenario = \"nowhere.toml\"\n";
+        let missing = parse(&format!("{HEADER}{run}")).unwrap_err();
+        let mut chain =
+            std::iter::successors(Some(&missing as &(dyn std::error::Error + 'static)), |e| {
+                e.source()
+            });
+        assert!(
+            chain.any(|e| e.downcast_ref::<std::io::Error>().is_some()),
+            "the read error is lost: {missing:?}"
+        );
+        let late = parse(&format!(
+            "{HEADER}[[runs]]\nname = \"a\"\nscenario = \"hover\"\nduration_s = 5.0\n[[runs.faults]]\nkind = \"frame_drop\"\nstart_s = 4.0\nend_s = 9.0\n"
+        ))
+        .unwrap_err();
+        assert!(
+            matches!(
+                late,
+                SuiteError::Run {
+                    problem: RunProblem::Faults(_),
+                    ..
+                }
+            ),
+            "{late:?}"
+        );
     }
 
     /// The shipped suites, resolved.
