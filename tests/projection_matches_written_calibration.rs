@@ -17,9 +17,7 @@ use nalgebra::{Point3, Vector3};
 
 use muse_core::data::GrayImage;
 use muse_core::formats::camera_model::CameraModel;
-use muse_core::formats::euroc::{
-    EurocCamera, EurocPaths, read_camera_csv, read_groundtruth_csv,
-};
+use muse_core::formats::euroc::{EurocCamera, EurocPaths, read_camera_csv, read_groundtruth_csv};
 use muse_core::formats::image::read_gray_png;
 use muse_core::formats::yaml::{SensorDetails, read_sensor_yaml};
 use muse_core::lie::SE3;

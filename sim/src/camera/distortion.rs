@@ -120,7 +120,10 @@ mod tests {
                 .collect(),
         };
         let (along_u, along_v) = (map.apply(&coordinate(false)), map.apply(&coordinate(true)));
-        assert_eq!([along_u.width, along_u.height], [camera.width, camera.height]);
+        assert_eq!(
+            [along_u.width, along_u.height],
+            [camera.width, camera.height]
+        );
         for (u, v) in [(30usize, 200usize), (350, 10), (188, 124)] {
             let [x, y] = camera.undistort([u as f64, v as f64]);
             let index = v * camera.width as usize + u;

@@ -110,7 +110,10 @@ impl StereoCamera {
         let renderer = Renderer::new(arena, lighting, seed)?;
         let sensor = SensorModel::new(spec, TYPICAL_RADIANCE);
         let model = spec.camera_model();
-        let distortion = model.distortion.is_some().then(|| DistortionMap::new(&model));
+        let distortion = model
+            .distortion
+            .is_some()
+            .then(|| DistortionMap::new(&model));
         let render_camera = distortion
             .as_ref()
             .map_or_else(|| PinholeCamera::of(&model), |map| map.render_camera);

@@ -227,7 +227,10 @@ mod tests {
         assert_eq!(zeros.distort([0.3, -0.2]), [0.3, -0.2]);
         assert_eq!(
             zeros.undistort([10.0, 20.0]),
-            [(10.0 - camera.cx) / camera.fx, (20.0 - camera.cy) / camera.fy]
+            [
+                (10.0 - camera.cx) / camera.fx,
+                (20.0 - camera.cy) / camera.fy
+            ]
         );
     }
 
