@@ -24,49 +24,38 @@
 //! bit-identical matrices. With pandas:
 //! `pd.read_csv(path)`, then `row[1:]` fills the upper triangle.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use nalgebra::Matrix6;
 
-use super::text_table::{
-    Cell, HeaderLine, Row, Separator, TableFormat, TableWriter, TimeColumn, read_table,
-};
+use super::text_table::{Cell, Row, TableFormat, TableWriter, read_table, write_rows};
 use super::{FormatError, FormatErrorKind};
 
-static COVARIANCE_TABLE: TableFormat = TableFormat {
-    columns: &[
-        "timestamp [ns]",
-        "c11",
-        "c12",
-        "c13",
-        "c14",
-        "c15",
-        "c16",
-        "c22",
-        "c23",
-        "c24",
-        "c25",
-        "c26",
-        "c33",
-        "c34",
-        "c35",
-        "c36",
-        "c44",
-        "c45",
-        "c46",
-        "c55",
-        "c56",
-        "c66",
-    ],
-    separator: Separator::Comma,
-    header: HeaderLine {
-        prefix: "#",
-        separator: ",",
-        required: true,
-    },
-    time: TimeColumn::Nanoseconds,
-    extra_columns_allowed: false,
-};
+/// EuRoC's CSV conventions: the tables of a dataset folder read alike.
+static COVARIANCE_TABLE: TableFormat = TableFormat::euroc_csv(&[
+    "timestamp [ns]",
+    "c11",
+    "c12",
+    "c13",
+    "c14",
+    "c15",
+    "c16",
+    "c22",
+    "c23",
+    "c24",
+    "c25",
+    "c26",
+    "c33",
+    "c34",
+    "c35",
+    "c36",
+    "c44",
+    "c45",
+    "c46",
+    "c55",
+    "c56",
+    "c66",
+]);
 
 /// An eigenvalue below `-PSD_TOLERANCE` times the largest eigenvalue
 /// magnitude makes a matrix not positive semi-definite; above it, a
@@ -145,16 +134,7 @@ fn not_positive_semi_definite(row: &Row<'_>, covariance: &Matrix6<f64>) -> Forma
             .max_by(|&a, &b| correlation(covariance, a).total_cmp(&correlation(covariance, b)))
             .unwrap_or((0, 0)),
     };
-    let index = field_of(r, c);
-    row.error_at(
-        index,
-        FormatErrorKind::BadNumber {
-            field: index + 1,
-            name: COVARIANCE_TABLE.columns[index],
-            text: row.optional_text(index).to_owned(),
-            expected: EXPECTED_PSD,
-        },
-    )
+    row.bad_number(field_of(r, c), EXPECTED_PSD)
 }
 
 /// `|c_ij| / sqrt(c_ii c_jj)`, infinite when a variance is zero and the
@@ -175,11 +155,12 @@ pub fn write_covariance_csv(
     path: impl AsRef<Path>,
     covariances: &[PoseCovariance],
 ) -> Result<(), FormatError> {
-    let mut writer = CovarianceCsvWriter::create(path)?;
-    for covariance in covariances {
-        writer.push(covariance)?;
-    }
-    writer.finish()
+    write_rows(
+        CovarianceCsvWriter::create(path),
+        covariances,
+        CovarianceCsvWriter::push,
+        CovarianceCsvWriter::finish,
+    )
 }
 
 /// Streams [`PoseCovariance`]s to a covariance file, one row per pose as the
@@ -191,22 +172,12 @@ pub fn write_covariance_csv(
 /// that are not symmetric to 1e-9 of their largest entry. A refused pose
 /// writes nothing. Call [`CovarianceCsvWriter::finish`] to flush and see the
 /// last write errors; a file without rows is refused there.
-pub struct CovarianceCsvWriter {
-    table: TableWriter,
-    path: PathBuf,
-    /// Lines written so far, header included.
-    lines: usize,
-}
+pub struct CovarianceCsvWriter(TableWriter);
 
 impl CovarianceCsvWriter {
     /// Creates (or truncates) the file at `path` and writes the header.
     pub fn create(path: impl AsRef<Path>) -> Result<Self, FormatError> {
-        let path = path.as_ref();
-        Ok(Self {
-            table: TableWriter::create(path, &COVARIANCE_TABLE)?,
-            path: path.to_owned(),
-            lines: 1,
-        })
+        TableWriter::create(path.as_ref(), &COVARIANCE_TABLE).map(Self)
     }
 
     /// Appends one pose's covariance.
@@ -217,27 +188,20 @@ impl CovarianceCsvWriter {
         if matrix.iter().all(|value| value.is_finite())
             && let Some(reason) = matrix_problem(matrix)
         {
-            return Err(FormatError::new(
-                &self.path,
-                Some(self.lines + 1),
-                None,
-                FormatErrorKind::InvalidValue {
-                    key: format!("the covariance at {} ns", pose.timestamp_ns),
-                    reason,
-                },
-            ));
+            return Err(self.0.error(FormatErrorKind::InvalidValue {
+                key: format!("the covariance at {} ns", pose.timestamp_ns),
+                reason,
+            }));
         }
         let cells: Vec<Cell<'_>> = upper_triangle()
             .map(|(r, c)| Cell::Number(matrix[(r, c)]))
             .collect();
-        self.table.push(pose.timestamp_ns, &cells)?;
-        self.lines += 1;
-        Ok(())
+        self.0.push(pose.timestamp_ns, &cells)
     }
 
     /// Flushes the file; refuses a file without rows.
     pub fn finish(self) -> Result<(), FormatError> {
-        self.table.finish()
+        self.0.finish()
     }
 }
 
@@ -270,7 +234,9 @@ mod tests {
     use rand::RngExt;
 
     use super::*;
-    use crate::formats::test_support::{TempDir, assert_error_at, random_timestamps, seeded_rng};
+    use crate::formats::test_support::{
+        TempDir, assert_error_at, assert_refused, random_timestamps, seeded_rng,
+    };
 
     const HEADER: &str = "#timestamp [ns],c11,c12,c13,c14,c15,c16,c22,c23,c24,c25,c26,c33,c34,c35,c36,c44,c45,c46,c55,c56,c66\n";
 
@@ -477,10 +443,14 @@ mod tests {
         let dir = TempDir::new();
         for (index, (case, text, line, column, message)) in cases.into_iter().enumerate() {
             let path = dir.write(&format!("case{index}.csv"), &text);
-            let err = read_covariance_csv(&path).expect_err(case);
-            assert_error_at(&err, &path, line);
-            assert_eq!(err.column(), column, "{case}: {err}");
-            assert!(err.to_string().contains(message), "{case}: {err}");
+            assert_refused(
+                read_covariance_csv(&path),
+                &path,
+                case,
+                line,
+                column,
+                message,
+            );
         }
     }
 

@@ -21,76 +21,46 @@
 
 use std::path::{Path, PathBuf};
 
-use nalgebra::Translation3;
-
 use super::FormatError;
-use super::text_table::{
-    Cell, HeaderLine, Row, Separator, TableFormat, TableWriter, TimeColumn, read_table,
-};
+use super::text_table::{Cell, TableFormat, TableWriter, read_table, write_rows};
 use crate::data::{GroundTruthState, ImuSample};
-use crate::lie::SE3;
 
-static IMU_TABLE: TableFormat = TableFormat {
-    columns: &[
-        "timestamp [ns]",
-        "w_RS_S_x [rad s^-1]",
-        "w_RS_S_y [rad s^-1]",
-        "w_RS_S_z [rad s^-1]",
-        "a_RS_S_x [m s^-2]",
-        "a_RS_S_y [m s^-2]",
-        "a_RS_S_z [m s^-2]",
-    ],
-    separator: Separator::Comma,
-    header: HeaderLine {
-        prefix: "#",
-        separator: ",",
-        required: true,
-    },
-    time: TimeColumn::Nanoseconds,
-    extra_columns_allowed: false,
-};
+static IMU_TABLE: TableFormat = TableFormat::euroc_csv(&[
+    "timestamp [ns]",
+    "w_RS_S_x [rad s^-1]",
+    "w_RS_S_y [rad s^-1]",
+    "w_RS_S_z [rad s^-1]",
+    "a_RS_S_x [m s^-2]",
+    "a_RS_S_y [m s^-2]",
+    "a_RS_S_z [m s^-2]",
+]);
 
-static GROUNDTRUTH_TABLE: TableFormat = TableFormat {
-    columns: &[
-        "timestamp",
-        "p_RS_R_x [m]",
-        "p_RS_R_y [m]",
-        "p_RS_R_z [m]",
-        "q_RS_w []",
-        "q_RS_x []",
-        "q_RS_y []",
-        "q_RS_z []",
-        "v_RS_R_x [m s^-1]",
-        "v_RS_R_y [m s^-1]",
-        "v_RS_R_z [m s^-1]",
-        "b_w_RS_S_x [rad s^-1]",
-        "b_w_RS_S_y [rad s^-1]",
-        "b_w_RS_S_z [rad s^-1]",
-        "b_a_RS_S_x [m s^-2]",
-        "b_a_RS_S_y [m s^-2]",
-        "b_a_RS_S_z [m s^-2]",
-    ],
-    separator: Separator::Comma,
-    header: HeaderLine {
-        prefix: "#",
-        separator: ", ",
-        required: true,
-    },
-    time: TimeColumn::Nanoseconds,
-    extra_columns_allowed: false,
-};
+/// The columns of the ground truth; its first eight are also those of an
+/// EuRoC-style pose CSV (`super::trajectory_file`).
+pub(crate) const GROUNDTRUTH_COLUMNS: [&str; 17] = [
+    "timestamp",
+    "p_RS_R_x [m]",
+    "p_RS_R_y [m]",
+    "p_RS_R_z [m]",
+    "q_RS_w []",
+    "q_RS_x []",
+    "q_RS_y []",
+    "q_RS_z []",
+    "v_RS_R_x [m s^-1]",
+    "v_RS_R_y [m s^-1]",
+    "v_RS_R_z [m s^-1]",
+    "b_w_RS_S_x [rad s^-1]",
+    "b_w_RS_S_y [rad s^-1]",
+    "b_w_RS_S_z [rad s^-1]",
+    "b_a_RS_S_x [m s^-2]",
+    "b_a_RS_S_y [m s^-2]",
+    "b_a_RS_S_z [m s^-2]",
+];
 
-static CAMERA_TABLE: TableFormat = TableFormat {
-    columns: &["timestamp [ns]", "filename"],
-    separator: Separator::Comma,
-    header: HeaderLine {
-        prefix: "#",
-        separator: ",",
-        required: true,
-    },
-    time: TimeColumn::Nanoseconds,
-    extra_columns_allowed: false,
-};
+static GROUNDTRUTH_TABLE: TableFormat =
+    TableFormat::euroc_csv(&GROUNDTRUTH_COLUMNS).header_joined_by(", ");
+
+static CAMERA_TABLE: TableFormat = TableFormat::euroc_csv(&["timestamp [ns]", "filename"]);
 
 /// One of the two cameras of the EuRoC stereo rig.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -213,11 +183,12 @@ pub fn read_imu_csv(path: impl AsRef<Path>) -> Result<Vec<ImuSample>, FormatErro
 
 /// Writes `samples` as an EuRoC `imu0/data.csv`; see [`ImuCsvWriter`].
 pub fn write_imu_csv(path: impl AsRef<Path>, samples: &[ImuSample]) -> Result<(), FormatError> {
-    let mut writer = ImuCsvWriter::create(path)?;
-    for sample in samples {
-        writer.push(sample)?;
-    }
-    writer.finish()
+    write_rows(
+        ImuCsvWriter::create(path),
+        samples,
+        ImuCsvWriter::push,
+        ImuCsvWriter::finish,
+    )
 }
 
 /// Streams [`ImuSample`]s to an EuRoC `imu0/data.csv`, for recordings too
@@ -257,20 +228,12 @@ pub fn read_groundtruth_csv(path: impl AsRef<Path>) -> Result<Vec<GroundTruthSta
     read_table(path.as_ref(), &GROUNDTRUTH_TABLE, |timestamp_ns, row| {
         Ok(GroundTruthState {
             timestamp_ns,
-            world_from_body: pose(row)?,
+            world_from_body: row.pose(1, [4, 5, 6, 7])?,
             velocity_world: row.vector3(8)?,
             gyro_bias: row.vector3(11)?,
             accel_bias: row.vector3(14)?,
         })
     })
-}
-
-fn pose(row: &Row<'_>) -> Result<SE3, FormatError> {
-    let translation = Translation3::from(row.vector3(1)?);
-    Ok(SE3::from_parts(
-        translation,
-        row.unit_quaternion([4, 5, 6, 7])?,
-    ))
 }
 
 /// Writes `states` as an EuRoC `state_groundtruth_estimate0/data.csv`; see
@@ -279,11 +242,12 @@ pub fn write_groundtruth_csv(
     path: impl AsRef<Path>,
     states: &[GroundTruthState],
 ) -> Result<(), FormatError> {
-    let mut writer = GroundTruthCsvWriter::create(path)?;
-    for state in states {
-        writer.push(state)?;
-    }
-    writer.finish()
+    write_rows(
+        GroundTruthCsvWriter::create(path),
+        states,
+        GroundTruthCsvWriter::push,
+        GroundTruthCsvWriter::finish,
+    )
 }
 
 /// Streams [`GroundTruthState`]s to an EuRoC
@@ -330,11 +294,12 @@ pub fn write_camera_csv(
     path: impl AsRef<Path>,
     images: &[(i64, String)],
 ) -> Result<(), FormatError> {
-    let mut writer = CameraCsvWriter::create(path)?;
-    for (timestamp_ns, filename) in images {
-        writer.push(*timestamp_ns, filename)?;
-    }
-    writer.finish()
+    write_rows(
+        CameraCsvWriter::create(path),
+        images,
+        |writer, (timestamp_ns, filename)| writer.push(*timestamp_ns, filename),
+        CameraCsvWriter::finish,
+    )
 }
 
 /// Streams image rows to an EuRoC `cam0/data.csv` (or `cam1`).
@@ -369,7 +334,8 @@ mod tests {
     use super::*;
     use crate::formats::FormatErrorKind;
     use crate::formats::test_support::{
-        TempDir, assert_error_at, random_pose, random_timestamps, random_value, seeded_rng,
+        TempDir, assert_error_at, assert_refused, random_pose, random_timestamps, random_value,
+        seeded_rng,
     };
     use crate::lie::SO3;
 
@@ -862,10 +828,7 @@ mod tests {
         let dir = TempDir::new();
         for (index, (case, read, text, line, column, message)) in cases.into_iter().enumerate() {
             let path = dir.write(&format!("case{index}.csv"), &text);
-            let err = read(&path).expect_err(case);
-            assert_error_at(&err, &path, line);
-            assert_eq!(err.column(), column, "{case}: {err}");
-            assert!(err.to_string().contains(message), "{case}: {err}");
+            assert_refused(read(&path), &path, case, line, column, message);
         }
     }
 

@@ -28,23 +28,12 @@
 
 use std::path::Path;
 
-use super::text_table::{
-    Cell, HeaderLine, Row, RowRules, Separator, TableFormat, TableWriter, TimeColumn,
-    read_table_with,
-};
+use super::text_table::{Cell, RowRules, TableFormat, TableWriter, read_table_with, write_rows};
 use super::{FormatError, FormatErrorKind};
 
-static FAULTS_TABLE: TableFormat = TableFormat {
-    columns: &["start [ns]", "end [ns]", "kind", "intensity", "parameters"],
-    separator: Separator::Comma,
-    header: HeaderLine {
-        prefix: "#",
-        separator: ",",
-        required: true,
-    },
-    time: TimeColumn::Nanoseconds,
-    extra_columns_allowed: false,
-};
+/// EuRoC's CSV conventions: the tables of a dataset folder read alike.
+static FAULTS_TABLE: TableFormat =
+    TableFormat::euroc_csv(&["start [ns]", "end [ns]", "kind", "intensity", "parameters"]);
 
 /// Faults may share a start time and a schedule may be empty; the order by
 /// start is checked here rather than by the table reader.
@@ -173,8 +162,7 @@ pub fn read_faults_csv(path: impl AsRef<Path>) -> Result<Vec<FaultRecord>, Forma
         if let Some(previous_ns) = previous_start_ns
             && start_ns < previous_ns
         {
-            return Err(bad_number(
-                row,
+            return Err(row.bad_number(
                 0,
                 "a start not before the previous row's (rows are sorted by start)",
             ));
@@ -182,23 +170,19 @@ pub fn read_faults_csv(path: impl AsRef<Path>) -> Result<Vec<FaultRecord>, Forma
         previous_start_ns = Some(start_ns);
         let end_ns = row.nanoseconds(END_FIELD)?;
         if end_ns <= start_ns {
-            return Err(bad_number(
-                row,
-                END_FIELD,
-                "integer nanoseconds after the row's start",
-            ));
+            return Err(row.bad_number(END_FIELD, "integer nanoseconds after the row's start"));
         }
         let kind = row.text(KIND_FIELD)?;
         if let Some(reason) = kind_problem(kind) {
-            return Err(bad_text(row, KIND_FIELD, reason));
+            return Err(row.bad_text(KIND_FIELD, reason));
         }
         let intensity = row.number(INTENSITY_FIELD)?;
         if !(0.0..=1.0).contains(&intensity) {
-            return Err(bad_number(row, INTENSITY_FIELD, "an intensity in [0, 1]"));
+            return Err(row.bad_number(INTENSITY_FIELD, "an intensity in [0, 1]"));
         }
         let parameters = row.optional_text(PARAMETERS_FIELD);
         if let Some(reason) = parameters_problem(parameters) {
-            return Err(bad_text(row, PARAMETERS_FIELD, reason));
+            return Err(row.bad_text(PARAMETERS_FIELD, reason));
         }
         Ok(FaultRecord {
             start_ns,
@@ -208,30 +192,6 @@ pub fn read_faults_csv(path: impl AsRef<Path>) -> Result<Vec<FaultRecord>, Forma
             parameters: parameters.to_owned(),
         })
     })
-}
-
-fn bad_number(row: &Row<'_>, index: usize, expected: &'static str) -> FormatError {
-    row.error_at(
-        index,
-        FormatErrorKind::BadNumber {
-            field: index + 1,
-            name: FAULTS_TABLE.columns[index],
-            text: row.optional_text(index).to_owned(),
-            expected,
-        },
-    )
-}
-
-fn bad_text(row: &Row<'_>, index: usize, reason: &'static str) -> FormatError {
-    row.error_at(
-        index,
-        FormatErrorKind::BadText {
-            field: index + 1,
-            name: FAULTS_TABLE.columns[index],
-            text: row.optional_text(index).to_owned(),
-            reason,
-        },
-    )
 }
 
 /// Writes `records` as a `faults.csv`, sorted by start (records with equal
@@ -260,25 +220,28 @@ pub fn write_faults_csv(
             ));
         }
     }
-    let mut writer = TableWriter::create_with(path, &FAULTS_TABLE, FAULT_ROWS)?;
-    for record in sorted {
-        writer.push(
-            record.start_ns,
-            &[
-                Cell::Integer(record.end_ns),
-                Cell::Text(&record.kind),
-                Cell::Number(record.intensity),
-                Cell::OptionalText(&record.parameters),
-            ],
-        )?;
-    }
-    writer.finish()
+    write_rows(
+        TableWriter::create_with(path, &FAULTS_TABLE, FAULT_ROWS),
+        sorted,
+        |writer, record| {
+            writer.push(
+                record.start_ns,
+                &[
+                    Cell::Integer(record.end_ns),
+                    Cell::Text(&record.kind),
+                    Cell::Number(record.intensity),
+                    Cell::OptionalText(&record.parameters),
+                ],
+            )
+        },
+        TableWriter::finish,
+    )
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::formats::test_support::{TempDir, assert_error_at};
+    use crate::formats::test_support::{TempDir, assert_error_at, assert_refused};
 
     const HEADER: &str = "#start [ns],end [ns],kind,intensity,parameters\n";
 
@@ -521,10 +484,14 @@ mod tests {
         let dir = TempDir::new();
         for (what, text, line, column, needle) in cases {
             let path = dir.write("faults.csv", text);
-            let err = read_faults_csv(&path).expect_err(what);
-            assert_error_at(&err, &path, *line);
-            assert_eq!(err.column(), Some(*column), "{what}: {err}");
-            assert!(err.to_string().contains(needle), "{what}: {err}");
+            assert_refused(
+                read_faults_csv(&path),
+                &path,
+                what,
+                *line,
+                Some(*column),
+                needle,
+            );
         }
     }
 

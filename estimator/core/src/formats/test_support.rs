@@ -1,5 +1,5 @@
 //! Shared helpers for the format tests: a scratch folder, seeded random
-//! samples that stress float formatting, and the error-location assertion.
+//! samples that stress float formatting, and the error-location assertions.
 
 use std::path::{Path, PathBuf};
 
@@ -118,4 +118,21 @@ pub(crate) fn assert_error_at(err: &FormatError, path: &Path, line: usize) {
         message.starts_with(&prefix),
         "{message} should start with {prefix}"
     );
+}
+
+/// Asserts that reading the file at `path` gave an error (`read`, the
+/// reader's result; `case` names it in failures) at `line` and `column`,
+/// with a message containing `message`.
+pub(crate) fn assert_refused<T: std::fmt::Debug>(
+    read: Result<T, FormatError>,
+    path: &Path,
+    case: &str,
+    line: usize,
+    column: Option<usize>,
+    message: &str,
+) {
+    let err = read.expect_err(case);
+    assert_error_at(&err, path, line);
+    assert_eq!(err.column(), column, "{case}: {err}");
+    assert!(err.to_string().contains(message), "{case}: {err}");
 }

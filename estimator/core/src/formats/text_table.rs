@@ -1,24 +1,27 @@
 //! The one reader and writer behind every text table in [`crate::formats`]
-//! (EuRoC `data.csv`, TUM trajectories, `faults.csv`).
+//! (EuRoC `data.csv`, TUM trajectories, `faults.csv`, covariance files,
+//! EuRoC-style pose CSVs).
 //!
-//! It owns what the formats share: line endings (LF or CRLF), a UTF-8 byte
-//! order mark, blank and `#` comment lines, the header check, splitting on
-//! commas or whitespace, line and column tracking for errors, number parsing
-//! (timestamps exactly, floats finite), strictly increasing timestamps, the
-//! empty-file check, and on the writing side round-trip float formatting. A
-//! format only declares its columns in a [`TableFormat`] and maps a row's
-//! fields to its sample type. The sensor tables follow [`SENSOR_ROWS`]; a
-//! table of intervals (`faults.csv`) relaxes them with its own [`RowRules`].
+//! It owns what the formats share: reading lines ([`Lines`], LF or CRLF, a
+//! UTF-8 byte order mark), blank and `#` comment lines, the header check,
+//! splitting on commas or whitespace, line and column tracking for errors,
+//! number parsing (timestamps exactly, floats finite, poses), the errors
+//! that name a row's field, strictly increasing timestamps, the empty-file
+//! check, and on the writing side round-trip float formatting. A format only
+//! declares its columns in a [`TableFormat`] (the comma-separated ones with
+//! EuRoC's conventions, [`TableFormat::euroc_csv`]) and maps a row's fields
+//! to its sample type. The sensor tables follow [`SENSOR_ROWS`]; a table of
+//! intervals (`faults.csv`) relaxes them with its own [`RowRules`].
 
 use std::fs::File;
 use std::io::{BufRead, BufReader, BufWriter, Write};
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 
-use nalgebra::{Quaternion, Vector3};
+use nalgebra::{Quaternion, Translation3, Vector3};
 
 use super::{FormatError, FormatErrorKind};
-use crate::lie::SO3;
+use crate::lie::{SE3, SO3};
 
 /// A quaternion whose squared norm is within this of 1 is taken as unit and
 /// kept bit for bit, so that write-then-read round trips are exact.
@@ -102,6 +105,66 @@ pub(crate) const SENSOR_ROWS: RowRules = RowRules {
 };
 
 impl TableFormat {
+    /// An EuRoC `data.csv` table of `columns`: comma-separated, time in
+    /// integer nanoseconds first, the header `#name,name,...` required as
+    /// the first line, and rows of exactly the declared columns.
+    pub(crate) const fn euroc_csv(columns: &'static [&'static str]) -> Self {
+        Self {
+            columns,
+            separator: Separator::Comma,
+            header: HeaderLine {
+                prefix: "#",
+                separator: ",",
+                required: true,
+            },
+            time: TimeColumn::Nanoseconds,
+            extra_columns_allowed: false,
+        }
+    }
+
+    /// This format with the header's column names written joined by
+    /// `separator` (EuRoC's ground truth writes `", "`); readers compare
+    /// headers ignoring whitespace either way.
+    pub(crate) const fn header_joined_by(self, separator: &'static str) -> Self {
+        Self {
+            header: HeaderLine {
+                separator,
+                ..self.header
+            },
+            ..self
+        }
+    }
+
+    /// This format read as evo reads EuRoC-style CSVs: the header optional
+    /// (an ordinary comment where present) and columns after the declared
+    /// ones ignored.
+    pub(crate) const fn lenient(self) -> Self {
+        Self {
+            header: HeaderLine {
+                required: false,
+                ..self.header
+            },
+            extra_columns_allowed: true,
+            ..self
+        }
+    }
+
+    /// The first `N` of `columns` with the time column renamed `time`: the
+    /// columns of a table that begins as another does (an EuRoC pose CSV
+    /// begins as the ground truth).
+    pub(crate) const fn leading_columns<const N: usize>(
+        columns: &[&'static str],
+        time: &'static str,
+    ) -> [&'static str; N] {
+        let mut leading = [time; N];
+        let mut index = 1;
+        while index < N {
+            leading[index] = columns[index];
+            index += 1;
+        }
+        leading
+    }
+
     fn header_text(&self) -> String {
         format!(
             "{}{}",
@@ -182,13 +245,33 @@ impl Row<'_> {
     }
 
     fn bad_time(&self, index: usize, time: TimeColumn) -> FormatError {
+        self.bad_number(index, time.expected())
+    }
+
+    /// An error at field `index` (0-based): its text is not a number of the
+    /// kind the column holds (`expected`, e.g. "an intensity in [0, 1]").
+    pub(crate) fn bad_number(&self, index: usize, expected: &'static str) -> FormatError {
         self.error_at(
             index,
             FormatErrorKind::BadNumber {
                 field: index + 1,
                 name: self.format.columns[index],
                 text: self.field(index).to_owned(),
-                expected: time.expected(),
+                expected,
+            },
+        )
+    }
+
+    /// An error at field `index` (0-based): its text is refused for
+    /// `reason`.
+    pub(crate) fn bad_text(&self, index: usize, reason: &'static str) -> FormatError {
+        self.error_at(
+            index,
+            FormatErrorKind::BadText {
+                field: index + 1,
+                name: self.format.columns[index],
+                text: self.field(index).to_owned(),
+                reason,
             },
         )
     }
@@ -196,24 +279,15 @@ impl Row<'_> {
     /// The finite `f64` in field `index` (0-based).
     pub(crate) fn number(&self, index: usize) -> Result<f64, FormatError> {
         let text = self.field(index);
-        let name = self.format.columns[index];
-        let value = text.parse::<f64>().map_err(|_| {
-            self.error_at(
-                index,
-                FormatErrorKind::BadNumber {
-                    field: index + 1,
-                    name,
-                    text: text.to_owned(),
-                    expected: "a decimal number",
-                },
-            )
-        })?;
+        let value = text
+            .parse::<f64>()
+            .map_err(|_| self.bad_number(index, "a decimal number"))?;
         if !value.is_finite() {
             return Err(self.error_at(
                 index,
                 FormatErrorKind::NotFinite {
                     field: index + 1,
-                    name,
+                    name: self.format.columns[index],
                     text: text.to_owned(),
                 },
             ));
@@ -264,6 +338,21 @@ impl Row<'_> {
         Ok(SO3::new_normalize(q / scale))
     }
 
+    /// The pose `world_from_body` whose translation is in fields
+    /// `translation..translation + 3` (0-based, x y z, m) and whose rotation
+    /// is the quaternion at `[w, x, y, z]` (see [`Self::unit_quaternion`]).
+    pub(crate) fn pose(
+        &self,
+        translation: usize,
+        quaternion: [usize; 4],
+    ) -> Result<SE3, FormatError> {
+        let translation = Translation3::from(self.vector3(translation)?);
+        Ok(SE3::from_parts(
+            translation,
+            self.unit_quaternion(quaternion)?,
+        ))
+    }
+
     /// The text in field `index` (0-based), which may be empty.
     pub(crate) fn optional_text(&self, index: usize) -> &str {
         self.field(index)
@@ -273,15 +362,7 @@ impl Row<'_> {
     pub(crate) fn text(&self, index: usize) -> Result<&str, FormatError> {
         let text = self.field(index);
         if text.is_empty() {
-            return Err(self.error_at(
-                index,
-                FormatErrorKind::BadText {
-                    field: index + 1,
-                    name: self.format.columns[index],
-                    text: String::new(),
-                    reason: "expected a non-empty value",
-                },
-            ));
+            return Err(self.bad_text(index, "expected a non-empty value"));
         }
         Ok(text)
     }
@@ -305,25 +386,21 @@ pub(crate) fn read_table_with<T>(
     rules: RowRules,
     mut parse_row: impl FnMut(i64, &Row<'_>) -> Result<T, FormatError>,
 ) -> Result<Vec<T>, FormatError> {
-    let file = File::open(path).map_err(|e| FormatError::io(path, "open", e))?;
-    let mut reader = BufReader::new(file);
-    let mut bytes = Vec::new();
+    let mut lines = Lines::open(path)?;
     let mut fields = Vec::new();
-    let mut line = 0;
     let mut header_pending = format.header.required;
     let mut previous_ns: Option<i64> = None;
     let mut rows = Vec::new();
-    loop {
-        bytes.clear();
-        let read = reader
-            .read_until(b'\n', &mut bytes)
-            .map_err(|e| FormatError::io(path, "read", e))?;
-        if read == 0 {
-            break;
-        }
-        line += 1;
-        let text = line_text(&bytes, line == 1).map_err(|column| {
-            FormatError::new(path, Some(line), Some(column), FormatErrorKind::NotUtf8)
+    while let Some((line, bytes)) = lines.next_line()? {
+        let text = std::str::from_utf8(bytes).map_err(|e| {
+            // Located at the first invalid byte, counted in characters.
+            let valid = std::str::from_utf8(&bytes[..e.valid_up_to()]).unwrap_or_default();
+            FormatError::new(
+                path,
+                Some(line),
+                Some(valid.chars().count() + 1),
+                FormatErrorKind::NotUtf8,
+            )
         })?;
         let trimmed = text.trim();
         if trimmed.is_empty() {
@@ -362,32 +439,66 @@ pub(crate) fn read_table_with<T>(
         previous_ns = Some(timestamp_ns);
         rows.push(parse_row(timestamp_ns, &row)?);
     }
-    let end_of_file = |kind| FormatError::new(path, Some(line + 1), None, kind);
     if header_pending {
-        return Err(end_of_file(FormatErrorKind::WrongHeader {
+        return Err(lines.end_of_file_error(FormatErrorKind::WrongHeader {
             expected: format.header_text(),
             found: None,
         }));
     }
     if rules.rows_required && rows.is_empty() {
-        return Err(end_of_file(FormatErrorKind::NoRows));
+        return Err(lines.end_of_file_error(FormatErrorKind::NoRows));
     }
     Ok(rows)
 }
 
-/// The line without its line ending (and, on the first line, without a
-/// UTF-8 byte order mark); on invalid UTF-8, the 1-based character column of
-/// the first bad byte.
-fn line_text(bytes: &[u8], first_line: bool) -> Result<&str, usize> {
-    let mut bytes = bytes.strip_suffix(b"\n").unwrap_or(bytes);
-    bytes = bytes.strip_suffix(b"\r").unwrap_or(bytes);
-    if first_line {
-        bytes = bytes.strip_prefix("\u{feff}".as_bytes()).unwrap_or(bytes);
+/// The lines of a text file, one at a time with their 1-based numbers:
+/// what every reader of [`crate::formats`] that goes line by line shares.
+pub(crate) struct Lines<'a> {
+    path: &'a Path,
+    reader: BufReader<File>,
+    bytes: Vec<u8>,
+    /// The number of the line last read; 0 before the first.
+    line: usize,
+}
+
+impl<'a> Lines<'a> {
+    /// Opens the file at `path`.
+    pub(crate) fn open(path: &'a Path) -> Result<Self, FormatError> {
+        let file = File::open(path).map_err(|e| FormatError::io(path, "open", e))?;
+        Ok(Self {
+            path,
+            reader: BufReader::new(file),
+            bytes: Vec::new(),
+            line: 0,
+        })
     }
-    std::str::from_utf8(bytes).map_err(|e| {
-        let valid = std::str::from_utf8(&bytes[..e.valid_up_to()]).unwrap_or_default();
-        valid.chars().count() + 1
-    })
+
+    /// The next line's 1-based number and bytes, without its line ending
+    /// (LF or CRLF) and, on the first line, without a UTF-8 byte order
+    /// mark; `None` at the end of the file.
+    pub(crate) fn next_line(&mut self) -> Result<Option<(usize, &[u8])>, FormatError> {
+        self.bytes.clear();
+        let read = self
+            .reader
+            .read_until(b'\n', &mut self.bytes)
+            .map_err(|e| FormatError::io(self.path, "read", e))?;
+        if read == 0 {
+            return Ok(None);
+        }
+        self.line += 1;
+        let mut bytes = self.bytes.strip_suffix(b"\n").unwrap_or(&self.bytes);
+        bytes = bytes.strip_suffix(b"\r").unwrap_or(bytes);
+        if self.line == 1 {
+            bytes = bytes.strip_prefix("\u{feff}".as_bytes()).unwrap_or(bytes);
+        }
+        Ok(Some((self.line, bytes)))
+    }
+
+    /// An error placed on the line after the last one: what the file lacks
+    /// when it ends (a header, data rows).
+    pub(crate) fn end_of_file_error(&self, kind: FormatErrorKind) -> FormatError {
+        FormatError::new(self.path, Some(self.line + 1), None, kind)
+    }
 }
 
 fn check_header(
@@ -565,6 +676,22 @@ pub(crate) enum Cell<'a> {
     OptionalText(&'a str),
 }
 
+/// Pushes every one of `rows` through the streaming `writer` (a format
+/// writer's `create` result) with `push`, then `finish`es it: the body of
+/// each format's whole-slice `write_*` function.
+pub(crate) fn write_rows<W, R>(
+    writer: Result<W, FormatError>,
+    rows: impl IntoIterator<Item = R>,
+    mut push: impl FnMut(&mut W, R) -> Result<(), FormatError>,
+    finish: impl FnOnce(W) -> Result<(), FormatError>,
+) -> Result<(), FormatError> {
+    let mut writer = writer?;
+    for row in rows {
+        push(&mut writer, row)?;
+    }
+    finish(writer)
+}
+
 /// Streams rows of a [`TableFormat`] to a file: header first, then one row
 /// per [`TableWriter::push`], refusing anything the reader would refuse.
 pub(crate) struct TableWriter {
@@ -689,8 +816,9 @@ impl TableWriter {
         }
     }
 
-    /// An error about the line about to be written.
-    fn error(&self, kind: FormatErrorKind) -> FormatError {
+    /// An error about the line about to be written, for a format that
+    /// refuses a row for reasons of its own.
+    pub(crate) fn error(&self, kind: FormatErrorKind) -> FormatError {
         FormatError::new(&self.path, Some(self.lines + 1), None, kind)
     }
 

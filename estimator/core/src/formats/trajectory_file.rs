@@ -23,39 +23,19 @@
 //! the row's line, naming the formats tried. Time is kept in exact integer
 //! nanoseconds, where evo converts EuRoC's nanoseconds to `f64` seconds.
 
-use std::fs::File;
-use std::io::{BufRead, BufReader};
 use std::path::Path;
 
-use nalgebra::Translation3;
-
-use super::euroc::read_groundtruth_csv;
-use super::text_table::{HeaderLine, Separator, TableFormat, TimeColumn, read_table};
+use super::euroc::{GROUNDTRUTH_COLUMNS, read_groundtruth_csv};
+use super::text_table::{Lines, TableFormat, read_table};
 use super::tum::read_tum;
 use super::{FormatError, FormatErrorKind};
 use crate::data::PoseStamped;
-use crate::lie::SE3;
 
-static EUROC_POSE_TABLE: TableFormat = TableFormat {
-    columns: &[
-        "timestamp [ns]",
-        "p_RS_R_x [m]",
-        "p_RS_R_y [m]",
-        "p_RS_R_z [m]",
-        "q_RS_w []",
-        "q_RS_x []",
-        "q_RS_y []",
-        "q_RS_z []",
-    ],
-    separator: Separator::Comma,
-    header: HeaderLine {
-        prefix: "#",
-        separator: ",",
-        required: false,
-    },
-    time: TimeColumn::Nanoseconds,
-    extra_columns_allowed: true,
-};
+/// The ground truth's position and quaternion columns, time in nanoseconds.
+const EUROC_POSE_COLUMNS: [&str; 8] =
+    TableFormat::leading_columns(&GROUNDTRUTH_COLUMNS, "timestamp [ns]");
+
+static EUROC_POSE_TABLE: TableFormat = TableFormat::euroc_csv(&EUROC_POSE_COLUMNS).lenient();
 
 /// What a file that matches no format is told.
 const UNKNOWN_FORMAT: &str = "expected a trajectory row: TUM (exactly 8 values separated by spaces: timestamp [s] tx ty tz qx qy qz qw) or EuRoC CSV (8 or more comma-separated values: timestamp [ns], p x y z [m], q w x y z); tried TUM, EuRoC ground truth and EuRoC pose CSV";
@@ -77,27 +57,11 @@ pub enum TrajectoryFormat {
 /// it ("no data rows").
 pub fn detect_trajectory_format(path: impl AsRef<Path>) -> Result<TrajectoryFormat, FormatError> {
     let path = path.as_ref();
-    let file = File::open(path).map_err(|e| FormatError::io(path, "open", e))?;
-    let mut reader = BufReader::new(file);
-    let mut bytes = Vec::new();
-    let mut line = 0;
+    let mut lines = Lines::open(path)?;
     let mut header: Option<String> = None;
-    loop {
-        bytes.clear();
-        let read = reader
-            .read_until(b'\n', &mut bytes)
-            .map_err(|e| FormatError::io(path, "read", e))?;
-        if read == 0 {
-            return Err(FormatError::new(
-                path,
-                Some(line + 1),
-                None,
-                FormatErrorKind::NoRows,
-            ));
-        }
-        line += 1;
+    while let Some((line, bytes)) = lines.next_line()? {
         // Invalid UTF-8 is left to the reader, which locates it exactly.
-        let text = String::from_utf8_lossy(&bytes);
+        let text = String::from_utf8_lossy(bytes);
         let text = text.trim_start_matches('\u{feff}').trim();
         if text.is_empty() {
             continue;
@@ -120,6 +84,7 @@ pub fn detect_trajectory_format(path: impl AsRef<Path>) -> Result<TrajectoryForm
             )
         });
     }
+    Err(lines.end_of_file_error(FormatErrorKind::NoRows))
 }
 
 /// The format of a first data row `text` (trimmed) behind the comment line
@@ -168,10 +133,7 @@ pub fn read_euroc_pose_csv(path: impl AsRef<Path>) -> Result<Vec<PoseStamped>, F
     read_table(path.as_ref(), &EUROC_POSE_TABLE, |timestamp_ns, row| {
         Ok(PoseStamped {
             timestamp_ns,
-            world_from_body: SE3::from_parts(
-                Translation3::from(row.vector3(1)?),
-                row.unit_quaternion([4, 5, 6, 7])?,
-            ),
+            world_from_body: row.pose(1, [4, 5, 6, 7])?,
         })
     })
 }
@@ -184,7 +146,7 @@ mod tests {
     use crate::data::GroundTruthState;
     use crate::formats::euroc::write_groundtruth_csv;
     use crate::formats::test_support::{
-        TempDir, assert_error_at, random_pose, random_timestamps, seeded_rng,
+        TempDir, assert_refused, random_pose, random_timestamps, seeded_rng,
     };
     use crate::formats::tum::write_tum;
     use crate::lie::SO3;
@@ -310,6 +272,14 @@ mod tests {
     }
 
     #[test]
+    fn euroc_pose_columns_are_the_ground_truths_first_eight_with_time_in_ns() {
+        assert_eq!(EUROC_POSE_COLUMNS[0], "timestamp [ns]");
+        assert_eq!(EUROC_POSE_COLUMNS[1..], GROUNDTRUTH_COLUMNS[1..8]);
+        assert_eq!(EUROC_POSE_COLUMNS[1], "p_RS_R_x [m]");
+        assert_eq!(EUROC_POSE_COLUMNS[7], "q_RS_z []");
+    }
+
+    #[test]
     fn euroc_pose_csv_reads_w_first_with_or_without_header() {
         let dir = TempDir::new();
         let rows = "1000, 1.0, 2.0, 3.0, 0.0, 1.0, 0.0, 0.0\r\n2000,4,5,6,2,0,0,0,0.5,extra\r\n";
@@ -406,10 +376,7 @@ mod tests {
         let dir = TempDir::new();
         for (index, (case, text, line, column, message)) in cases.into_iter().enumerate() {
             let path = dir.write(&format!("case{index}.txt"), text);
-            let err = read_trajectory(&path).expect_err(case);
-            assert_error_at(&err, &path, line);
-            assert_eq!(err.column(), column, "{case}: {err}");
-            assert!(err.to_string().contains(message), "{case}: {err}");
+            assert_refused(read_trajectory(&path), &path, case, line, column, message);
         }
         let missing = dir.path("absent.txt");
         let err = read_trajectory(&missing).expect_err("no such file");

@@ -14,14 +14,11 @@
 
 use std::path::Path;
 
-use nalgebra::Translation3;
-
 use super::FormatError;
 use super::text_table::{
-    Cell, HeaderLine, Separator, TableFormat, TableWriter, TimeColumn, read_table,
+    Cell, HeaderLine, Separator, TableFormat, TableWriter, TimeColumn, read_table, write_rows,
 };
 use crate::data::PoseStamped;
-use crate::lie::SE3;
 
 static TUM_TABLE: TableFormat = TableFormat {
     columns: &["timestamp", "tx", "ty", "tz", "qx", "qy", "qz", "qw"],
@@ -40,22 +37,21 @@ static TUM_TABLE: TableFormat = TableFormat {
 /// increase; a file without poses is an error.
 pub fn read_tum(path: impl AsRef<Path>) -> Result<Vec<PoseStamped>, FormatError> {
     read_table(path.as_ref(), &TUM_TABLE, |timestamp_ns, row| {
-        let translation = Translation3::from(row.vector3(1)?);
-        let rotation = row.unit_quaternion([7, 4, 5, 6])?;
         Ok(PoseStamped {
             timestamp_ns,
-            world_from_body: SE3::from_parts(translation, rotation),
+            world_from_body: row.pose(1, [7, 4, 5, 6])?,
         })
     })
 }
 
 /// Writes `poses` as a TUM trajectory; see [`TumWriter`].
 pub fn write_tum(path: impl AsRef<Path>, poses: &[PoseStamped]) -> Result<(), FormatError> {
-    let mut writer = TumWriter::create(path)?;
-    for pose in poses {
-        writer.push(pose)?;
-    }
-    writer.finish()
+    write_rows(
+        TumWriter::create(path),
+        poses,
+        TumWriter::push,
+        TumWriter::finish,
+    )
 }
 
 /// Streams [`PoseStamped`]s to a TUM trajectory, behind a
@@ -90,14 +86,15 @@ impl TumWriter {
 
 #[cfg(test)]
 mod tests {
-    use nalgebra::{Quaternion, Vector3};
+    use nalgebra::{Quaternion, Translation3, Vector3};
 
     use super::*;
     use crate::formats::FormatErrorKind;
     use crate::formats::test_support::{
-        TempDir, assert_error_at, random_rotation, random_timestamps, random_value, seeded_rng,
+        TempDir, assert_error_at, assert_refused, random_rotation, random_timestamps, random_value,
+        seeded_rng,
     };
-    use crate::lie::SO3;
+    use crate::lie::{SE3, SO3};
 
     /// (file, poses, first timestamp in ns), the files of
     /// `data/trajectories/`, counted with `grep -vc '^#'`.
@@ -346,10 +343,7 @@ mod tests {
         let dir = TempDir::new();
         for (index, (case, text, line, column, message)) in cases.into_iter().enumerate() {
             let path = dir.write(&format!("case{index}.txt"), text);
-            let err = read_tum(&path).expect_err(case);
-            assert_error_at(&err, &path, line);
-            assert_eq!(err.column(), column, "{case}: {err}");
-            assert!(err.to_string().contains(message), "{case}: {err}");
+            assert_refused(read_tum(&path), &path, case, line, column, message);
         }
     }
 
