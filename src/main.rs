@@ -361,7 +361,10 @@ fn remove_unfinished_outputs_on_signals() -> Result<()> {
                         path.display()
                     );
                 }
-                std::process::exit(128 + signal);
+                // The bare _exit: `std::process::exit` runs the C
+                // libraries' at-exit hooks and destructors, which crashed
+                // (SIGSEGV, SIGABRT) while the renderer's threads ran on.
+                signal_hook::low_level::exit(128 + signal);
             }
         })
         .context("starting the thread that takes SIGINT and SIGTERM")?;
