@@ -117,8 +117,11 @@ pub enum FlightError {
     /// A rate does not divide the physics rate, or is not positive.
     #[error("{field} = {value} Hz must be positive and divide rates.physics_hz = {physics_hz} Hz")]
     Rate {
+        /// The rate's key in the scenario, e.g. `imu.rate_hz`.
         field: &'static str,
+        /// Its value, Hz.
         value: f64,
+        /// The physics rate, Hz.
         physics_hz: f64,
     },
     /// The duration is not a positive number.
@@ -126,22 +129,36 @@ pub enum FlightError {
     Duration(f64),
     /// A standard deviation is negative or not finite.
     #[error("{field} = {value} must be a finite number >= 0")]
-    Sigma { field: &'static str, value: f64 },
+    Sigma {
+        /// The key in the scenario.
+        field: &'static str,
+        /// Its value, in the key's units.
+        value: f64,
+    },
     /// The reference passes too close to a wall or an obstacle.
     #[error(
         "the reference trajectory passes {clearance_m:.3} m from the arena's walls or obstacles at t = {time_s:.2} s at {position:?}; the vehicle needs {needed_m:.3} m"
     )]
     Collision {
+        /// When on the reference, s.
         time_s: f64,
+        /// Where, world frame, m.
         position: [f64; 3],
+        /// Distance to the nearest wall or obstacle there, m.
         clearance_m: f64,
+        /// The vehicle's bounding radius, m.
         needed_m: f64,
     },
     /// The controller lost the reference.
     #[error(
         "the vehicle left the reference by {error_m:.2} m at t = {time_s:.2} s: the trajectory is too aggressive for this vehicle"
     )]
-    LostTrack { time_s: f64, error_m: f64 },
+    LostTrack {
+        /// When, s.
+        time_s: f64,
+        /// Distance between the vehicle and the reference then, m.
+        error_m: f64,
+    },
     /// The fault schedule is invalid.
     #[error(transparent)]
     Faults(#[from] FaultError),
