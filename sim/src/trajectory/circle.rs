@@ -6,9 +6,9 @@ use std::f64::consts::TAU;
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
-use super::heading::{Domain, YawProfile};
+use super::lapped::{ClosedCurve, Lapped};
 use super::{
-    Derivatives, FlatState, FlightVolume, Heading, Trajectory, TrajectoryError, flat_state,
+    Derivatives, FlatState, FlightVolume, Heading, Trajectory, TrajectoryError,
     require_finite_point, require_positive,
 };
 
@@ -42,10 +42,7 @@ impl Default for CircleParams {
 /// the +x side of the centre at `t = 0`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Circle {
-    center: Vector3<f64>,
-    radius_m: f64,
-    angular_rate_rad_s: f64,
-    yaw: YawProfile,
+    path: Lapped<CirclePath>,
 }
 
 impl Circle {
@@ -57,27 +54,42 @@ impl Circle {
         let speed = require_positive("circle.speed_m_s", params.speed_m_s)?;
         let reach = Vector3::new(radius_m, radius_m, 0.0);
         volume.require_contains_box("circle", center - reach, center + reach)?;
-        let mut circle = Self {
+        let curve = CirclePath {
             center,
             radius_m,
             angular_rate_rad_s: speed / radius_m,
-            yaw: YawProfile::Constant(0.0),
         };
-        circle.yaw = YawProfile::new(
-            params.heading,
-            Domain::Periodic(circle.period_s()),
-            |t| circle.translational(t),
-            "circle.heading",
-        )?;
-        Ok(circle)
+        Ok(Self {
+            path: Lapped::new(curve, params.heading, "circle.heading")?,
+        })
     }
 
     /// Time of one lap, s.
     pub fn period_s(&self) -> f64 {
+        self.path.period_s()
+    }
+}
+
+impl Trajectory for Circle {
+    fn sample(&self, t_s: f64) -> FlatState {
+        self.path.sample(t_s)
+    }
+}
+
+/// The curve of a [`Circle`].
+#[derive(Debug, Clone, PartialEq)]
+struct CirclePath {
+    center: Vector3<f64>,
+    radius_m: f64,
+    angular_rate_rad_s: f64,
+}
+
+impl ClosedCurve for CirclePath {
+    fn period_s(&self) -> f64 {
         TAU / self.angular_rate_rad_s
     }
 
-    fn translational(&self, t_s: f64) -> Derivatives<3> {
+    fn evaluate(&self, t_s: f64) -> Derivatives<3> {
         let w = self.angular_rate_rad_s;
         let (sin, cos) = (w * t_s).sin_cos();
         let r = self.radius_m;
@@ -91,13 +103,6 @@ impl Circle {
             -r * w.powi(3) * tangent,
             r * w.powi(4) * radial,
         ]
-    }
-}
-
-impl Trajectory for Circle {
-    fn sample(&self, t_s: f64) -> FlatState {
-        let d = self.translational(t_s);
-        flat_state(&d, self.yaw.evaluate(t_s, &d))
     }
 }
 

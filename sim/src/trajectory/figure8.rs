@@ -5,10 +5,10 @@ use std::f64::consts::{FRAC_PI_2, TAU};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
-use super::heading::{Domain, YawProfile};
+use super::lapped::{ClosedCurve, Lapped};
 use super::quadrature::integrate;
 use super::{
-    Derivatives, FlatState, FlightVolume, Heading, Trajectory, TrajectoryError, flat_state,
+    Derivatives, FlatState, FlightVolume, Heading, Trajectory, TrajectoryError,
     require_finite_point, require_positive,
 };
 
@@ -46,10 +46,7 @@ impl Default for Figure8Params {
 /// vanishes (minimum `2 b w` at the lobe tips).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Figure8 {
-    center: Vector3<f64>,
-    half_size: [f64; 2],
-    phase_rate_rad_s: f64,
-    yaw: YawProfile,
+    path: Lapped<Lemniscate>,
 }
 
 impl Figure8 {
@@ -69,27 +66,42 @@ impl Figure8 {
             TAU,
             64,
         );
-        let mut figure = Self {
+        let curve = Lemniscate {
             center,
             half_size: [a, b],
             phase_rate_rad_s: TAU * speed / lap_length_m,
-            yaw: YawProfile::Constant(0.0),
         };
-        figure.yaw = YawProfile::new(
-            params.heading,
-            Domain::Periodic(figure.period_s()),
-            |t| figure.translational(t),
-            "figure8.heading",
-        )?;
-        Ok(figure)
+        Ok(Self {
+            path: Lapped::new(curve, params.heading, "figure8.heading")?,
+        })
     }
 
     /// Time of one lap, s.
     pub fn period_s(&self) -> f64 {
+        self.path.period_s()
+    }
+}
+
+impl Trajectory for Figure8 {
+    fn sample(&self, t_s: f64) -> FlatState {
+        self.path.sample(t_s)
+    }
+}
+
+/// The curve of a [`Figure8`].
+#[derive(Debug, Clone, PartialEq)]
+struct Lemniscate {
+    center: Vector3<f64>,
+    half_size: [f64; 2],
+    phase_rate_rad_s: f64,
+}
+
+impl ClosedCurve for Lemniscate {
+    fn period_s(&self) -> f64 {
         TAU / self.phase_rate_rad_s
     }
 
-    fn translational(&self, t_s: f64) -> Derivatives<3> {
+    fn evaluate(&self, t_s: f64) -> Derivatives<3> {
         let w = self.phase_rate_rad_s;
         let [a, b] = self.half_size;
         let mut d = [Vector3::zeros(); 5];
@@ -102,13 +114,6 @@ impl Figure8 {
         }
         d[0] += self.center;
         d
-    }
-}
-
-impl Trajectory for Figure8 {
-    fn sample(&self, t_s: f64) -> FlatState {
-        let d = self.translational(t_s);
-        flat_state(&d, self.yaw.evaluate(t_s, &d))
     }
 }
 

@@ -96,12 +96,7 @@ impl YawProfile {
         field: &'static str,
     ) -> Result<Self, TrajectoryError> {
         match heading {
-            Heading::Constant { yaw_rad } if yaw_rad.is_finite() => Ok(Self::Constant(yaw_rad)),
-            Heading::Constant { yaw_rad } => Err(TrajectoryError::InvalidParameter {
-                field,
-                value: yaw_rad.to_string(),
-                expected: "a finite constant yaw_rad",
-            }),
+            Heading::Constant { yaw_rad } => constant_yaw(yaw_rad, field).map(Self::Constant),
             Heading::Forward => {
                 Ok(ForwardYaw::new(domain, curve).map_or(Self::Constant(0.0), Self::Forward))
             }
@@ -123,6 +118,20 @@ impl YawProfile {
                 }
             }
         }
+    }
+}
+
+/// The yaw of a constant heading, rad, which must be finite; `field` names
+/// the heading in errors.
+pub(crate) fn constant_yaw(yaw_rad: f64, field: &'static str) -> Result<f64, TrajectoryError> {
+    if yaw_rad.is_finite() {
+        Ok(yaw_rad)
+    } else {
+        Err(TrajectoryError::InvalidParameter {
+            field,
+            value: yaw_rad.to_string(),
+            expected: "a finite constant yaw_rad",
+        })
     }
 }
 
@@ -438,6 +447,7 @@ mod tests {
 
     use super::*;
     use crate::trajectory::Trajectory;
+    use crate::trajectory::lapped::Lapped;
     use crate::trajectory::spline_loop::SplineLoop;
     use crate::trajectory::testing::{
         assert_derivatives_match_finite_differences, sample_1khz, seeded_times,
@@ -452,7 +462,7 @@ mod tests {
     /// A closed path at 1 m/s mean speed that rests at A, runs +x to B,
     /// rests, runs +y to C, rests, and runs diagonally back to A (six equal
     /// control points make a span stand still).
-    fn stop_and_turn_loop() -> SplineLoop {
+    fn stop_and_turn_loop() -> Lapped<SplineLoop> {
         let a = Vector3::new(0.0, 0.0, 1.0);
         let b = Vector3::new(3.0, 0.0, 1.0);
         let c = Vector3::new(3.0, 3.0, 1.0);
@@ -461,7 +471,12 @@ mod tests {
             points.extend(std::iter::repeat_n(from, 6));
             points.extend((1..4).map(|k| from + (to - from) * (k as f64 / 4.0)));
         }
-        SplineLoop::even_knots(points, 1.0, Heading::Forward, "test.heading").expect("valid loop")
+        Lapped::new(
+            SplineLoop::even_knots(points, 1.0),
+            Heading::Forward,
+            "test.heading",
+        )
+        .expect("valid loop")
     }
 
     #[test]

@@ -3,6 +3,7 @@
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
+use super::heading::constant_yaw;
 use super::{FlatState, FlightVolume, Heading, Trajectory, TrajectoryError, require_finite_point};
 
 /// Scenario parameters of a hover. Omitted fields take the defaults:
@@ -37,14 +38,7 @@ impl Hover {
         let position = require_finite_point("hover.position_m", params.position_m)?;
         volume.require_contains_box("hover", position, position)?;
         let yaw = match params.heading {
-            Heading::Constant { yaw_rad } if yaw_rad.is_finite() => yaw_rad,
-            Heading::Constant { yaw_rad } => {
-                return Err(TrajectoryError::InvalidParameter {
-                    field: "hover.heading",
-                    value: yaw_rad.to_string(),
-                    expected: "a finite constant yaw_rad",
-                });
-            }
+            Heading::Constant { yaw_rad } => constant_yaw(yaw_rad, "hover.heading")?,
             Heading::Forward => 0.0,
         };
         let zero = Vector3::zeros();

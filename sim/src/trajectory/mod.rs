@@ -38,6 +38,7 @@ mod figure8;
 mod heading;
 mod hover;
 mod jet;
+mod lapped;
 mod quadrature;
 mod random;
 mod replay;

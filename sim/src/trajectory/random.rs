@@ -9,6 +9,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::arc_length::ArcLengthLoop;
+use super::lapped::Lapped;
 use super::spline_loop::SplineLoop;
 use super::{FlatState, FlightVolume, Heading, Trajectory, TrajectoryError, require_positive};
 
@@ -124,7 +125,7 @@ impl Default for RandomParams {
 /// the same generator, up to 100 draws.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RandomLoop {
-    path: SplineLoop,
+    path: Lapped<SplineLoop>,
 }
 
 impl RandomLoop {
@@ -186,7 +187,11 @@ impl RandomLoop {
             let demand = Demand::of(&path);
             if demand.within(&bounds) {
                 return Ok(Self {
-                    path: SplineLoop::constant_speed(path, params.heading, "random.heading")?,
+                    path: Lapped::new(
+                        SplineLoop::ConstantSpeed(path),
+                        params.heading,
+                        "random.heading",
+                    )?,
                 });
             }
             if closest.is_none_or(|best| demand.excess(&bounds) < best.excess(&bounds)) {
@@ -218,7 +223,7 @@ impl RandomLoop {
 
     /// The random waypoints (the spline's control points), world frame, m.
     pub fn waypoints(&self) -> &[Vector3<f64>] {
-        self.path.control_points()
+        self.path.curve().control_points()
     }
 }
 

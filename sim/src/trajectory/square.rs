@@ -3,6 +3,7 @@
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
+use super::lapped::Lapped;
 use super::spline_loop::SplineLoop;
 use super::{
     FlatState, FlightVolume, Heading, Trajectory, TrajectoryError, require_finite_point,
@@ -52,7 +53,7 @@ impl Default for SquareParams {
 /// is scaled so the mean speed over a lap is `speed_m_s`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Square {
-    path: SplineLoop,
+    path: Lapped<SplineLoop>,
 }
 
 impl Square {
@@ -88,7 +89,11 @@ impl Square {
             })
             .collect();
         Ok(Self {
-            path: SplineLoop::even_knots(control_points, speed, params.heading, "square.heading")?,
+            path: Lapped::new(
+                SplineLoop::even_knots(control_points, speed),
+                params.heading,
+                "square.heading",
+            )?,
         })
     }
 
