@@ -97,8 +97,11 @@ pub enum CameraError {
     /// A value is out of its range.
     #[error("camera.{field} = {value} is invalid: expected {expected}")]
     Invalid {
+        /// The field's name under `[camera]`, e.g. `exposure_ms`.
         field: &'static str,
+        /// The value given, as `{:?}` prints it.
         value: String,
+        /// What the field must be.
         expected: &'static str,
     },
 }

@@ -22,7 +22,7 @@
 
 use nalgebra::{Cholesky, Matrix6, Translation3, Vector3, Vector6};
 
-use super::trajectory::{ErrorStats, TrajectoryError};
+use super::trajectory::{self, ErrorStats, TrajectoryError};
 use crate::data::PoseStamped;
 use crate::lie::{SE3, SO3, se3};
 
@@ -328,19 +328,13 @@ pub fn reference_at_estimate_origin(
     ))
 }
 
-/// Refuses slices of different lengths, or empty ones.
+/// Refuses slices of different lengths, as the trajectory metrics do, or
+/// empty ones ([`NeesError::Empty`]).
 fn check_paired(reference: &[PoseStamped], estimate: &[PoseStamped]) -> Result<(), NeesError> {
-    if reference.len() != estimate.len() {
-        return Err(TrajectoryError::LengthMismatch {
-            reference: reference.len(),
-            estimate: estimate.len(),
-        }
-        .into());
-    }
-    if reference.is_empty() {
-        return Err(NeesError::Empty);
-    }
-    Ok(())
+    trajectory::check_paired(reference, estimate).map_err(|error| match error {
+        TrajectoryError::Empty => NeesError::Empty,
+        error => error.into(),
+    })
 }
 
 /// `reference` moved by the rotation of `yaw_rad` about the vertical that

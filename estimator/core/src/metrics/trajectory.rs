@@ -289,15 +289,12 @@ pub fn umeyama(
     target: &[Vector3<f64>],
     with_scale: bool,
 ) -> Result<Similarity, TrajectoryError> {
-    if source.len() != target.len() {
-        return Err(TrajectoryError::PointCountMismatch {
-            source_points: source.len(),
-            target_points: target.len(),
-        });
-    }
-    if source.is_empty() {
-        return Err(TrajectoryError::Empty);
-    }
+    check_one_to_one(source, target, |source_points, target_points| {
+        TrajectoryError::PointCountMismatch {
+            source_points,
+            target_points,
+        }
+    })?;
     let n = source.len() as f64;
     let mean_x = source.iter().sum::<Vector3<f64>>() / n;
     let mean_y = target.iter().sum::<Vector3<f64>>() / n;
@@ -402,17 +399,31 @@ pub fn align(
         .collect())
 }
 
-fn check_paired(
+/// Refuses a reference and an estimate that do not pair pose for pose
+/// ([`TrajectoryError::LengthMismatch`]) or are empty.
+pub(crate) fn check_paired(
     reference: &[PoseStamped],
     estimate: &[PoseStamped],
 ) -> Result<(), TrajectoryError> {
-    if reference.len() != estimate.len() {
-        return Err(TrajectoryError::LengthMismatch {
-            reference: reference.len(),
-            estimate: estimate.len(),
-        });
+    check_one_to_one(reference, estimate, |reference, estimate| {
+        TrajectoryError::LengthMismatch {
+            reference,
+            estimate,
+        }
+    })
+}
+
+/// Refuses `a` and `b` unless they pair one to one, with `mismatch(a.len(),
+/// b.len())`, or when they are empty, with [`TrajectoryError::Empty`].
+fn check_one_to_one<A, B>(
+    a: &[A],
+    b: &[B],
+    mismatch: impl FnOnce(usize, usize) -> TrajectoryError,
+) -> Result<(), TrajectoryError> {
+    if a.len() != b.len() {
+        return Err(mismatch(a.len(), b.len()));
     }
-    if reference.is_empty() {
+    if a.is_empty() {
         return Err(TrajectoryError::Empty);
     }
     Ok(())
