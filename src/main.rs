@@ -63,7 +63,7 @@ enum Command {
     /// PNG for a person to look at.
     Render(RenderArgs),
     /// Generate every run of a suite file (TOML: runs of scenarios with
-    /// their seeds, durations and faults) into DIR/<run name>/, skipping
+    /// their seeds, durations and faults) into `DIR/<run name>/`, skipping
     /// runs already there.
     Suite(suite_command::SuiteArgs),
     /// Run the toy stereo VIO over an EuRoC ASL folder: a TUM trajectory
@@ -371,6 +371,25 @@ fn remove_unfinished_outputs_on_signals() -> Result<()> {
     Ok(())
 }
 
+/// An error and its causes on one line, each said once: the libraries'
+/// errors quote their source in their own message and also return it as
+/// `source()`, so anyhow's `{:#}` would print it twice
+/// ("Is a directory (os error 21): Is a directory (os error 21)").
+fn error_message(error: &anyhow::Error) -> String {
+    let mut message = String::new();
+    for cause in error.chain() {
+        let text = cause.to_string();
+        if message.contains(&text) {
+            continue;
+        }
+        if !message.is_empty() {
+            message.push_str(": ");
+        }
+        message.push_str(&text);
+    }
+    message
+}
+
 fn main() -> ExitCode {
     // Mesa's Vulkan loader complains on stderr when XDG_RUNTIME_DIR is unset
     // (as in containers and CI); any writable folder silences it.
@@ -382,7 +401,10 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     #[cfg(unix)]
     if let Err(e) = remove_unfinished_outputs_on_signals() {
-        eprintln!("warning: {e:#}; an interrupted command may leave hidden unfinished outputs");
+        eprintln!(
+            "warning: {}; an interrupted command may leave hidden unfinished outputs",
+            error_message(&e)
+        );
     }
     let result = match &cli.command {
         Command::Generate(args) => run_generate(args),
@@ -416,7 +438,7 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", error_message(&e));
             ExitCode::FAILURE
         }
     }
@@ -425,6 +447,19 @@ fn main() -> ExitCode {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn error_message_says_each_cause_once() {
+        let io = std::io::Error::new(std::io::ErrorKind::IsADirectory, "Is a directory");
+        let quoting = anyhow::Error::new(io).context("cannot read /tmp: Is a directory");
+        let error = quoting.context("loading the scenario");
+        assert_eq!(
+            error_message(&error),
+            "loading the scenario: cannot read /tmp: Is a directory"
+        );
+        let plain = anyhow::anyhow!("no such run").context("suite s.toml");
+        assert_eq!(error_message(&plain), "suite s.toml: no such run");
+    }
 
     #[test]
     fn purge_delay_option_is_mimallocs_and_is_set_to_never() {

@@ -1,5 +1,5 @@
 //! The evaluation of one estimated trajectory against its reference, as
-//! `muse evaluate` prints it and the scenario suites check it: accuracy
+//! `muse score` prints it and the scenario suites check it: accuracy
 //! (ATE, RPE, as evo computes them) and, with covariances, consistency
 //! (NEES).
 

@@ -2,7 +2,7 @@
 //!
 //! - [`allan`]: overlapping Allan deviation, for IMU noise.
 //! - [`evaluation`]: one trajectory against its reference: ATE, RPE and
-//!   NEES together, as `muse evaluate` reports them.
+//!   NEES together, as `muse score` reports them.
 //! - [`nees`]: filter consistency, the NEES of pose estimates with
 //!   covariance, and the chi-square distribution it is judged against.
 //! - [`trajectory`]: trajectory accuracy as evo computes it: time

@@ -24,7 +24,7 @@ use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
 use burn::tensor::activation::{log_softmax, relu};
 use burn::tensor::{Device, Int, Tensor, TensorData};
-use kornia_image::{Image, ImageSize};
+use kornia_image::{Image, ImageError, ImageSize};
 use kornia_imgproc::features::FastDetector;
 use rayon::prelude::*;
 
@@ -112,6 +112,18 @@ pub struct KeypointLabeller {
     border_px: usize,
 }
 
+/// Why FAST could not label an image: kornia refused the image or the
+/// detector's settings.
+#[derive(Debug, thiserror::Error)]
+pub enum LabelError {
+    /// The pixels do not fill an image of the stated size.
+    #[error("image for FAST: {0}")]
+    Image(#[source] ImageError),
+    /// The detector refused its settings for this image size.
+    #[error("FAST detector: {0}")]
+    Detector(#[source] ImageError),
+}
+
 impl KeypointLabeller {
     /// Corners at `threshold` (kornia's 0-1 intensity scale; the VIO front
     /// end's default is 20/255), none within `border_px` of the edge.
@@ -126,7 +138,7 @@ impl KeypointLabeller {
     /// `(col, row)` falls on thumbnail pixel `(col * 96 / width, row * 64 /
     /// height)`; a cell takes its strongest corner's position (ties: the
     /// first in row-major order), or the dustbin.
-    pub fn labels(&self, image: &GrayImage) -> Result<KeypointLabels, String> {
+    pub fn labels(&self, image: &GrayImage) -> Result<KeypointLabels, LabelError> {
         let mut labels = [DUSTBIN as u8; CELLS_X * CELLS_Y];
         let (width, height) = (image.width as usize, image.height as usize);
         if width <= 2 * self.border_px + 6 || height <= 2 * self.border_px + 6 {
@@ -134,9 +146,9 @@ impl KeypointLabeller {
         }
         let size = ImageSize { width, height };
         let kornia = Image::<u8, 1>::from_size_slice(size, &image.pixels)
-            .map_err(|e| format!("image for FAST: {e}"))?;
+            .map_err(LabelError::Image)?;
         let fast = FastDetector::new(size, self.threshold, FAST_ARC_LENGTH, 1)
-            .map_err(|e| format!("FAST detector: {e}"))?;
+            .map_err(LabelError::Detector)?;
         let mut strongest = [f32::NEG_INFINITY; CELLS_X * CELLS_Y];
         let mut corners = fast.detect_direct_u8(&kornia, self.border_px);
         corners.sort_unstable_by_key(|&([row, col], _)| (row, col));
@@ -225,7 +237,7 @@ impl KeypointEncoder {
     /// right thumbnails): per eye, each last-layer channel's mean over the
     /// cells, then its maximum.
     ///
-    /// Runs [`Self::encode`] through [`super::keypoint_kernel`] (the same
+    /// Runs [`Self::encode`] through the private `keypoint_kernel` module (the same
     /// values up to the order of summation, several times faster), the
     /// pairs spread over rayon's threads.
     pub fn stereo_features(

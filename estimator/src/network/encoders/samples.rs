@@ -12,7 +12,7 @@ use muse_core::formats::euroc::{
 use muse_core::formats::image::read_gray_png;
 
 use super::inertial::{INERTIAL_WINDOW_NS, INERTIAL_WINDOW_SAMPLES, VelocitySample};
-use super::keypoint::{KeypointLabeller, KeypointLabels, Thumbnail};
+use super::keypoint::{KeypointLabeller, KeypointLabels, LabelError, Thumbnail};
 
 /// Errors reading pretraining samples.
 #[derive(Debug, thiserror::Error)]
@@ -27,6 +27,15 @@ pub enum SampleError {
         path: PathBuf,
         /// What is wrong.
         message: String,
+    },
+    /// FAST could not label an image of the run.
+    #[error("{path}: {source}")]
+    Labels {
+        /// The image.
+        path: PathBuf,
+        /// What kornia refused.
+        #[source]
+        source: LabelError,
     },
 }
 
@@ -65,7 +74,7 @@ pub fn keypoint_samples(
             let image = read_gray_png(&path)?;
             let labels = labeller
                 .labels(&image)
-                .map_err(|message| SampleError::Run { path, message })?;
+                .map_err(|source| SampleError::Labels { path, source })?;
             samples.push((Thumbnail::of(&image), labels));
             progress(done + 1, taken.len());
         }
