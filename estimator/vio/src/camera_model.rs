@@ -2,9 +2,8 @@
 //! distortion: the epipolar constraint, and triangulation with a
 //! first-order covariance.
 //!
-//! The camera model itself is `muse_core`'s
-//! [`CameraModel`](muse_core::formats::camera_model::CameraModel),
-//! re-exported here: the simulator renders through the same projection that
+//! The camera model itself is `muse_core`'s [`CameraModel`]
+//! (`muse_core::formats::camera_model`), re-exported here: the simulator renders through the same projection that
 //! the VIO reads from the written calibration, so there is one model, with
 //! the rig as built on one side and its calibration on the other. Its
 //! conventions (camera frame x right, y down, z forward; pixel `(0, 0)` the
