@@ -178,27 +178,14 @@ fn a_box_lands_where_the_written_calibration_puts_it_in_both_eyes() {
                     .expect("the box is in front of the camera")
             })
             .collect();
+        // The corners' bounding box, clipped to the image.
+        let lowest = |axis: usize| projected.iter().map(|p| p[axis]).fold(f64::MAX, f64::min);
+        let highest = |axis: usize| projected.iter().map(|p| p[axis]).fold(f64::MIN, f64::max);
         let predicted = [
-            projected
-                .iter()
-                .map(|p| p[0])
-                .fold(f64::MAX, f64::min)
-                .max(0.0),
-            projected
-                .iter()
-                .map(|p| p[0])
-                .fold(f64::MIN, f64::max)
-                .min(w - 1.0),
-            projected
-                .iter()
-                .map(|p| p[1])
-                .fold(f64::MAX, f64::min)
-                .max(0.0),
-            projected
-                .iter()
-                .map(|p| p[1])
-                .fold(f64::MIN, f64::max)
-                .min(h - 1.0),
+            lowest(0).max(0.0),
+            highest(0).min(w - 1.0),
+            lowest(1).max(0.0),
+            highest(1).min(h - 1.0),
         ];
         let found = changed_pixels(&with.image, &without.image);
         println!("{camera:?}: box predicted at {predicted:.2?}, found at {found:?}");
