@@ -144,7 +144,8 @@ pub struct ReplaySpec {
 }
 
 /// Errors in loading or building a scenario. Each names the file and, for
-/// parse errors, the line, column and field.
+/// parse errors, the line, column and field. The parts' errors are boxed:
+/// some are large, and this error travels in every `Result` of a suite.
 #[derive(Debug, thiserror::Error)]
 pub enum ScenarioError {
     /// The file cannot be read.
@@ -162,7 +163,7 @@ pub enum ScenarioError {
         /// The file, or `builtin:NAME`.
         origin: String,
         /// toml's error.
-        source: toml::de::Error,
+        source: Box<toml::de::Error>,
     },
     /// The room cannot be built.
     #[error("{origin}: {source}")]
@@ -170,7 +171,7 @@ pub enum ScenarioError {
         /// The scenario, and its folder when it came from a file.
         origin: String,
         /// What is wrong with `[arena]`.
-        source: ArenaError,
+        source: Box<ArenaError>,
     },
     /// The reference trajectory cannot be built in the room.
     #[error("{origin}: trajectory: {source}")]
@@ -178,7 +179,7 @@ pub enum ScenarioError {
         /// The scenario, and its folder when it came from a file.
         origin: String,
         /// What is wrong with `[trajectory]`.
-        source: TrajectoryError,
+        source: Box<TrajectoryError>,
     },
     /// A camera setting is out of range.
     #[error("{origin}: {source}")]
@@ -186,7 +187,7 @@ pub enum ScenarioError {
         /// The scenario, and its folder when it came from a file.
         origin: String,
         /// What is wrong with `[camera]`.
-        source: CameraError,
+        source: Box<CameraError>,
     },
     /// The fault schedule does not fit the flight.
     #[error("{origin}: {source}")]
@@ -194,7 +195,7 @@ pub enum ScenarioError {
         /// The scenario, and its folder when it came from a file.
         origin: String,
         /// What is wrong with `[[faults]]`.
-        source: FaultError,
+        source: Box<FaultError>,
     },
     /// The replayed recording cannot be read.
     #[error("{origin}: trajectory.file: {source}")]
@@ -202,7 +203,7 @@ pub enum ScenarioError {
         /// The scenario, and its folder when it came from a file.
         origin: String,
         /// The recording's read error (it names the file and line).
-        source: FormatError,
+        source: Box<FormatError>,
     },
 }
 
@@ -218,7 +219,7 @@ impl Scenario {
         let mut scenario: Scenario =
             toml::from_str(text).map_err(|source| ScenarioError::Parse {
                 origin: origin.to_string(),
-                source,
+                source: Box::new(source),
             })?;
         scenario.base_dir = base_dir.map(Path::to_path_buf);
         Ok(scenario)
@@ -259,7 +260,7 @@ impl Scenario {
     pub fn arena(&self) -> Result<Arena, ScenarioError> {
         Arena::new(self.arena.clone()).map_err(|source| ScenarioError::Arena {
             origin: self.origin(),
-            source,
+            source: Box::new(source),
         })
     }
 
@@ -273,7 +274,7 @@ impl Scenario {
         );
         let trajectory_error = |source| ScenarioError::Trajectory {
             origin: self.origin(),
-            source,
+            source: Box::new(source),
         };
         let track = |t: Box<dyn Trajectory>| Motion::Track(t);
         let motion = match &self.trajectory {
@@ -300,7 +301,7 @@ impl Scenario {
                 let poses = read_tum(self.resolve(&replay.file)).map_err(|source| {
                     ScenarioError::Recording {
                         origin: self.origin(),
-                        source,
+                        source: Box::new(source),
                     }
                 })?;
                 track(Box::new(
@@ -324,14 +325,14 @@ impl Scenario {
             .validate()
             .map_err(|source| ScenarioError::Camera {
                 origin: self.origin(),
-                source,
+                source: Box::new(source),
             })?;
         let light_count = spec.lighting.lights.len();
         self.faults
             .validate(self.duration_s, light_count)
             .map_err(|source| ScenarioError::Faults {
                 origin: self.origin(),
-                source,
+                source: Box::new(source),
             })?;
         Ok((spec, motion))
     }

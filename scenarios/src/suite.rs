@@ -139,9 +139,9 @@ pub enum SuiteError {
         line: usize,
         /// The field, as `runs[INDEX].KEY`.
         field: String,
-        /// What is wrong.
+        /// What is wrong (boxed: a fault error is large).
         #[source]
-        problem: RunProblem,
+        problem: Box<RunProblem>,
     },
 }
 
@@ -257,7 +257,7 @@ impl Locator<'_> {
             origin: self.origin.to_string(),
             line: self.line(span.start),
             field,
-            problem: problem.into(),
+            problem: Box::new(problem.into()),
         }
     }
 }
@@ -819,13 +819,7 @@ mod tests {
         ))
         .unwrap_err();
         assert!(
-            matches!(
-                late,
-                SuiteError::Run {
-                    problem: RunProblem::Faults(_),
-                    ..
-                }
-            ),
+            matches!(&late, SuiteError::Run { problem, .. } if matches!(**problem, RunProblem::Faults(_))),
             "{late:?}"
         );
     }

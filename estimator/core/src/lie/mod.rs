@@ -31,7 +31,23 @@
 //! nalgebra's `UnitQuaternion` has an inherent `exp(&self)` (the quaternion
 //! exponential) that shadows [`LieGroup::exp`] in the path `SO3::exp`. Call
 //! [`so3::exp`] / [`se3::exp`], or `<SO3 as LieGroup<3, 3>>::exp`, or go
-//! through a generic `G: LieGroup<DOF, DIM>`.
+//! through a generic `G: LieGroup<DOF, DIM>`:
+//!
+//! ```
+//! use muse_core::lie::se3;
+//! use nalgebra::Vector6;
+//!
+//! // 0.3 m along x while turning 90 degrees about z: [rho; phi].
+//! let xi = Vector6::new(0.3, 0.0, 0.0, 0.0, 0.0, std::f64::consts::FRAC_PI_2);
+//! let world_from_body = se3::exp(&xi);
+//! assert!((se3::log(&world_from_body) - xi).norm() < 1e-12);
+//! // The translation is J_l(phi) rho, not rho: the arc bends towards +y.
+//! assert!(world_from_body.translation.y > 0.0);
+//! // The adjoint moves a perturbation across the transform.
+//! let v = Vector6::new(0.01, -0.02, 0.0, 0.001, 0.0, 0.002);
+//! let moved = world_from_body * se3::exp(&v) * world_from_body.inverse();
+//! assert!((se3::log(&moved) - se3::adjoint(&world_from_body) * v).norm() < 1e-12);
+//! ```
 
 use nalgebra::{SMatrix, SVector};
 

@@ -10,9 +10,40 @@
 //!
 //! A run of `evo_ape tum ref.txt est.txt -a` is, here:
 //!
-//! ```text
+//! ```
+//! use muse_core::data::PoseStamped;
+//! use muse_core::lie::SE3;
+//! use muse_core::metrics::trajectory::{
+//!     Alignment, DEFAULT_MAX_TIME_DIFF_NS, PoseRelation, ape, associate_trajectories,
+//! };
+//! use nalgebra::{Translation3, UnitQuaternion, Vector3};
+//!
+//! // A square of side 1 m, and an estimate of it turned by 90 degrees about
+//! // z, shifted and off by 1 cm in x: the rigid alignment removes the turn
+//! // and the shift, and leaves half the 1 cm at every pose.
+//! let corners = [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]];
+//! let pose = |t: usize, x: f64, y: f64| PoseStamped {
+//!     timestamp_ns: t as i64 * 100_000_000,
+//!     world_from_body: SE3::from_parts(Translation3::new(x, y, 0.0), UnitQuaternion::identity()),
+//! };
+//! let reference: Vec<_> = corners.iter().enumerate().map(|(t, c)| pose(t, c[0], c[1])).collect();
+//! let turn = SE3::from_parts(
+//!     Translation3::new(5.0, -2.0, 1.0),
+//!     UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2),
+//! );
+//! let estimate: Vec<_> = reference
+//!     .iter()
+//!     .map(|p| {
+//!         let off = pose(0, if p.world_from_body.translation.x > 0.5 { 0.01 } else { 0.0 }, 0.0);
+//!         PoseStamped { world_from_body: turn * off.world_from_body * p.world_from_body, ..*p }
+//!     })
+//!     .collect();
+//!
 //! let pairs = associate_trajectories(&reference, &estimate, DEFAULT_MAX_TIME_DIFF_NS)?;
 //! let stats = ape(&pairs.reference, &pairs.estimate, Alignment::Se3, PoseRelation::TranslationPart)?;
+//! assert_eq!(stats.count, 4);
+//! assert!((stats.rmse - 0.005).abs() < 1e-9, "ATE {} m", stats.rmse);
+//! # Ok::<(), muse_core::metrics::trajectory::TrajectoryError>(())
 //! ```
 //!
 //! The definitions follow evo 1.38's `evo/core/sync.py`, `geometry.py`,
