@@ -8,28 +8,28 @@ use anyhow::{Context, Result};
 use burn::tensor::Device;
 use muse_core::data::GrayImage;
 use muse_estimator::compute::{ComputeDevice, seeded};
-use muse_estimator::network::encoders::FeatureEncoders;
-use muse_estimator::network::encoders::inertial::{INERTIAL_WINDOW_SAMPLES, ImuWindow};
-use muse_estimator::network::encoders::keypoint::Thumbnail;
-use muse_estimator::records::inputs::{batch, fit_normalisation};
-use muse_estimator::network::model::{
-    CovarianceBase, Modalities, ModelSpec, MuseConfig, MuseMode, TokenLayout,
-};
 use muse_estimator::inference::predict::MuseEstimator;
+use muse_estimator::inference::stream::MuseStream;
 use muse_estimator::kernels::scan::kernel::{
     ScanInputs, ScanShape, selective_scan, selective_scan_backward,
 };
-use muse_estimator::inference::stream::MuseStream;
+use muse_estimator::network::encoders::FeatureEncoders;
+use muse_estimator::network::encoders::inertial::{INERTIAL_WINDOW_SAMPLES, ImuWindow};
+use muse_estimator::network::encoders::keypoint::Thumbnail;
+use muse_estimator::network::model::{
+    CovarianceBase, Modalities, ModelSpec, MuseConfig, MuseMode, TokenLayout,
+};
+use muse_estimator::records::inputs::{batch, fit_normalisation};
 use muse_estimator::records::synthetic::mis_scaled_flight;
-use muse_estimator::training::train::{TrainOptions, Trainer, windows_of};
 use muse_estimator::records::window::{StreamInputs, WINDOW_FRAMES, Window};
-use muse_vio::odometry::{ImuFeed, Vio, VioParams};
+use muse_estimator::training::train::{TrainOptions, Trainer, windows_of};
 use muse_scenarios::generate::generate;
 use muse_scenarios::runner::vio_calibration;
 use muse_scenarios::scenario::Scenario;
 use muse_sim::dynamics::arena::{Arena, ArenaSpec};
 use muse_sim::flight::{Recording, fly};
 use muse_sim::render::{BenchConfig, benchmark};
+use muse_vio::odometry::{ImuFeed, Vio, VioParams};
 
 /// Median of the values (which must not be empty).
 fn median(mut values: Vec<f64>) -> f64 {

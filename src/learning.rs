@@ -11,33 +11,33 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use muse_core::data::PoseStamped;
-use muse_core::formats::covariance::{
-    PoseCovariance, read_covariance_csv, write_covariance_csv,
-};
+use muse_core::formats::covariance::{PoseCovariance, read_covariance_csv, write_covariance_csv};
 use muse_core::formats::trajectory_file::read_trajectory;
 use muse_core::formats::tum::write_tum;
 use muse_core::metrics::uncertainty::{CHUNK_STRIDE, ENCE_BINS};
 use muse_estimator::compute::ComputeDevice;
-use muse_estimator::records::dataset::{
-    FlightEntry, MANIFEST_FILE, Manifest, read_dataset, read_manifest, write_dataset,
-};
-use muse_estimator::network::encoders::FeatureEncoders;
 use muse_estimator::inference::evaluation::{
     EmpiricalCovariances, RecalibrationFit, calibration_table, evaluation_chunks, markdown_table,
     nees_table, score_methods,
 };
+use muse_estimator::inference::predict::{CorrectedPose, MuseEstimator, correct_flight};
+use muse_estimator::network::encoders::FeatureEncoders;
+use muse_estimator::network::model::{
+    CovarianceBase, Modalities, ModelSpec, MuseMode, TokenLayout,
+};
+use muse_estimator::records::dataset::{
+    FlightEntry, MANIFEST_FILE, Manifest, read_dataset, read_manifest, write_dataset,
+};
 use muse_estimator::records::flight::{
     FlightRecord, FrameRecord, flight_name, load_flight, with_external_estimates,
 };
-use muse_estimator::network::model::{CovarianceBase, Modalities, ModelSpec, MuseMode, TokenLayout};
-use muse_estimator::inference::predict::{CorrectedPose, MuseEstimator, correct_flight};
+use muse_estimator::records::window::{ImageInput, ImuInput, StreamInputs, WINDOW_FRAMES};
 use muse_estimator::training::train::{
     FlightSplit, ModelDir, TrainOptions, TrainProgress, TrainingState, read_json, recalibrate,
     train,
 };
-use muse_estimator::records::window::{ImageInput, ImuInput, StreamInputs, WINDOW_FRAMES};
-use muse_vio::odometry::VioParams;
 use muse_reports::calibration_plot::{CalibrationSeries, write_calibration_svg};
+use muse_vio::odometry::VioParams;
 
 use crate::odometry::{load_params, write_atomically};
 

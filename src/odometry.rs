@@ -10,9 +10,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use muse_core::data::PoseStamped;
 use muse_core::formats::atomic::AtomicFile;
-use muse_core::formats::covariance::{
-    PoseCovariance, read_covariance_csv, write_covariance_csv,
-};
+use muse_core::formats::covariance::{PoseCovariance, read_covariance_csv, write_covariance_csv};
 use muse_core::formats::trajectory_file::read_trajectory;
 use muse_core::formats::tum::write_tum;
 use muse_core::metrics::evaluation::{Evaluation, EvaluationOptions, evaluate};

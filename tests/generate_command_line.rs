@@ -22,8 +22,7 @@ fn default_scenario_writes_a_euroc_dataset_readable_back() {
     assert!(text(&output).contains("tracking RMSE"), "{}", text(&output));
     let paths = muse_core::formats::euroc::EurocPaths::new(&out);
     let imu = muse_core::formats::euroc::read_imu_csv(paths.imu_csv()).unwrap();
-    let truth =
-        muse_core::formats::euroc::read_groundtruth_csv(paths.groundtruth_csv()).unwrap();
+    let truth = muse_core::formats::euroc::read_groundtruth_csv(paths.groundtruth_csv()).unwrap();
     assert_eq!(imu.len(), 600);
     assert_eq!(truth.len(), 600);
     let tum = muse_core::formats::tum::read_tum(out.join("groundtruth.tum")).unwrap();

@@ -7,8 +7,8 @@ mod common;
 
 use common::{muse, text};
 
-use muse_estimator::records::dataset::{read_dataset, read_manifest};
 use muse_estimator::network::encoders::FeatureEncoders;
+use muse_estimator::records::dataset::{read_dataset, read_manifest};
 use muse_estimator::records::flight::IMU_CHANNELS;
 
 const DURATION_S: f64 = 6.0;

@@ -12,8 +12,8 @@ use std::path::Path;
 
 use common::{rmse_ratio, score};
 use muse_estimator::inference::evaluation::{evaluation_chunks, markdown_table, score_methods};
-use muse_estimator::records::flight::FlightRecord;
 use muse_estimator::inference::predict::MuseEstimator;
+use muse_estimator::records::flight::FlightRecord;
 
 const MODEL: &str = "models/muse-default";
 const ZERO_MEAN_MODEL: &str = "models/muse-zero-mean";

@@ -12,9 +12,9 @@ use std::sync::OnceLock;
 
 use muse_core::data::PoseStamped;
 use muse_core::metrics::nees::{nees, pose_error, reference_at_estimate_origin};
-use muse_vio::odometry::VioParams;
 use muse_scenarios::runner::{VioRun, run_vio};
 use muse_scenarios::scenario::Scenario;
+use muse_vio::odometry::VioParams;
 
 /// Flight length, seconds: the fault window sits in the middle.
 const DURATION_S: f64 = 30.0;

@@ -5,8 +5,8 @@
 mod common;
 
 use muse_core::metrics::evaluation::{EvaluationOptions, evaluate};
-use muse_vio::odometry::VioParams;
 use muse_scenarios::runner::run_vio;
+use muse_vio::odometry::VioParams;
 
 /// Flight length, seconds.
 const DURATION_S: f64 = 60.0;

@@ -4,14 +4,14 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use muse_estimator::network::encoders::FeatureEncoders;
 use muse_estimator::inference::evaluation::{EmpiricalCovariances, MethodScore};
-use muse_estimator::records::flight::{FlightRecord, load_flight};
 use muse_estimator::inference::predict::MuseEstimator;
+use muse_estimator::network::encoders::FeatureEncoders;
+use muse_estimator::records::flight::{FlightRecord, load_flight};
 use muse_estimator::training::train::{ModelDir, read_json};
-use muse_vio::odometry::VioParams;
 use muse_scenarios::generate::generate;
 use muse_scenarios::suite::Suite;
+use muse_vio::odometry::VioParams;
 
 use muse_scenarios::scenario::Scenario;
 use muse_sim::flight::{Recording, fly};
@@ -97,11 +97,7 @@ impl Camera {
     }
 
     /// Feeds body poses at 1 kHz over `[0, until_ns]`.
-    pub fn fly(
-        &mut self,
-        until_ns: i64,
-        world_from_body: impl Fn(i64) -> muse_core::lie::SE3,
-    ) {
+    pub fn fly(&mut self, until_ns: i64, world_from_body: impl Fn(i64) -> muse_core::lie::SE3) {
         for t in (0..=until_ns).step_by(1_000_000) {
             self.camera.push_pose(t, world_from_body(t));
         }

@@ -36,10 +36,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::network::encoders::inertial::INERTIAL_FEATURE_DIM;
 use crate::network::encoders::keypoint::KEYPOINT_FEATURE_DIM;
+use crate::network::image_statistics::IMAGE_STATISTICS_NAMES;
 use crate::records::flight::{
     FlightRecord, FrameRecord, IMAGE_STATISTICS_DIM, IMU_CHANNELS, IMU_SAMPLES_PER_FRAME,
 };
-use crate::network::image_statistics::IMAGE_STATISTICS_NAMES;
 use muse_core::formats::atomic::{AtomicWriteError, StagingDir};
 use muse_core::lie::SE3;
 

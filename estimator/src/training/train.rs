@@ -44,15 +44,15 @@ use crate::inference::evaluation::{
     EmpiricalCovariances, FittedRecalibration, RecalibrationFit, evaluation_chunks,
     fit_recalibration,
 };
-use crate::records::flight::FlightRecord;
-use crate::records::inputs::{batch, fit_normalisation_for, precision_tensor};
-use crate::training::loss::losses;
+use crate::inference::predict::MuseEstimator;
 use crate::network::model::{
     CovarianceBase, MODEL_FORMAT, ModelSpec, Muse, MuseConfig, MuseMode, Recalibration,
 };
-use crate::training::param_ids::ParamIds;
-use crate::inference::predict::MuseEstimator;
+use crate::records::flight::FlightRecord;
+use crate::records::inputs::{batch, fit_normalisation_for, precision_tensor};
 use crate::records::window::{StreamInputs, WINDOW_FRAMES, Window, cut_window, window_starts};
+use crate::training::loss::losses;
+use crate::training::param_ids::ParamIds;
 
 /// Errors of training and of loading a model directory.
 #[derive(Debug, thiserror::Error)]
@@ -909,9 +909,9 @@ pub fn recalibrate(
 mod tests {
     use super::*;
     use crate::compute::assert_drawn_as_at_first_use;
-    use crate::records::inputs::fit_normalisation;
     use crate::network::mamba::MambaConfig;
     use crate::network::model::{Modalities, TokenLayout};
+    use crate::records::inputs::fit_normalisation;
     use crate::records::synthetic::mis_scaled_flight;
 
     const INPUTS: StreamInputs = StreamInputs::PRETRAINED;

@@ -145,8 +145,8 @@ impl KeypointLabeller {
             return Ok(labels);
         }
         let size = ImageSize { width, height };
-        let kornia = Image::<u8, 1>::from_size_slice(size, &image.pixels)
-            .map_err(LabelError::Image)?;
+        let kornia =
+            Image::<u8, 1>::from_size_slice(size, &image.pixels).map_err(LabelError::Image)?;
         let fast = FastDetector::new(size, self.threshold, FAST_ARC_LENGTH, 1)
             .map_err(LabelError::Detector)?;
         let mut strongest = [f32::NEG_INFINITY; CELLS_X * CELLS_Y];
