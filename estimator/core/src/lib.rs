@@ -5,8 +5,9 @@
 //!   order `[rho; phi]`.
 //! - [`data`]: sensor data types (`ImuSample`, `PoseStamped`, ...), time as
 //!   `i64` nanoseconds.
-//! - [`formats`]: EuRoC ASL folders, TUM trajectories, Kalibr-style YAML,
-//!   PNG images, fault timelines, pose covariances, and atomic file writes.
+//! - [`formats`]: EuRoC ASL folders, TUM trajectories, Kalibr-style YAML
+//!   and the camera model it describes, PNG images, fault timelines, pose
+//!   covariances, and atomic file writes.
 //! - [`inertial`]: strapdown integration of IMU samples.
 //! - [`metrics`]: measures of sensor logs and estimates: Allan deviation,
 //!   evo-style ATE and RPE, NEES, and the calibration of a predicted

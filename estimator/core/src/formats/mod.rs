@@ -5,6 +5,9 @@
 //!   standard layout under a dataset root.
 //! - [`tum`]: TUM trajectories (`timestamp tx ty tz qx qy qz qw`).
 //! - [`yaml`]: EuRoC `sensor.yaml` files and Kalibr's `imu.yaml`.
+//! - [`camera_model`]: the pinhole + radial-tangential camera such a
+//!   `sensor.yaml` describes; the simulator renders through it and the VIO
+//!   projects through it, so the two cannot drift apart.
 //! - [`image`]: 8-bit grayscale PNG images, as EuRoC stores its cameras'.
 //! - [`faults`]: the `faults.csv` fault timeline beside a simulated dataset.
 //! - [`covariance`]: per-pose 6x6 covariance files (`muse vio --cov`).
