@@ -73,6 +73,14 @@ pub enum VehicleError {
         /// The value it was given, in the field's own unit.
         value: f64,
     },
+    /// A parameter that may be zero, but not negative or infinite, is.
+    #[error("vehicle.{field} = {value} must be a finite number >= 0")]
+    Negative {
+        /// The [`VehicleParams`] field, as its scenario key names it.
+        field: &'static str,
+        /// The value it was given, in the field's own unit.
+        value: f64,
+    },
     /// The speed limits are inverted or cannot lift the vehicle.
     #[error(
         "vehicle rotor speeds [{min}, {max}] rad/s cannot hover: hovering needs {hover:.1} rad/s per rotor"
@@ -124,7 +132,7 @@ impl VehicleParams {
             }
         }
         if !(self.rotor_drag_coefficient.is_finite() && self.rotor_drag_coefficient >= 0.0) {
-            return Err(VehicleError::NotPositive {
+            return Err(VehicleError::Negative {
                 field: "rotor_drag_coefficient",
                 value: self.rotor_drag_coefficient,
             });
@@ -351,5 +359,18 @@ mod tests {
             params.validate(9.81),
             Err(VehicleError::CannotHover { .. })
         ));
+    }
+
+    #[test]
+    fn rotor_drag_may_be_zero_but_not_negative() {
+        let drag = |rotor_drag_coefficient| VehicleParams {
+            rotor_drag_coefficient,
+            ..VehicleParams::default()
+        };
+        assert_eq!(drag(0.0).validate(9.81), Ok(()));
+        assert_eq!(
+            drag(-1e-5).validate(9.81).unwrap_err().to_string(),
+            "vehicle.rotor_drag_coefficient = -0.00001 must be a finite number >= 0"
+        );
     }
 }
