@@ -1,4 +1,4 @@
-//! Tables and plots from run and sweep results.
+//! Plots of runs and of their evaluation, as SVG.
 //!
 //! - [`trajectory_plot`]: top view and altitude of trajectories, as SVG.
 //! - [`calibration_plot`]: reliability diagrams of predicted uncertainty,

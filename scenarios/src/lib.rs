@@ -1,6 +1,5 @@
 //! Scenarios: the TOML files that describe flights, and the runners that
-//! fly them into datasets (and, later, through the estimators into
-//! verdicts).
+//! fly them into datasets or straight into the VIO.
 //!
 //! - [`scenario`]: the scenario schema, loading, built-in scenarios.
 //! - [`generate`]: fly a scenario into an EuRoC ASL dataset.
