@@ -136,3 +136,59 @@ fn a_bad_suite_file_is_reported_with_file_line_and_field() {
         assert!(!out.exists(), "{case}: nothing is written for a bad suite");
     }
 }
+
+/// Every file under `root`, by its path relative to `root`, with its bytes.
+fn files_under(root: &Path) -> std::collections::BTreeMap<std::path::PathBuf, Vec<u8>> {
+    let mut files = std::collections::BTreeMap::new();
+    let mut folders = vec![root.to_path_buf()];
+    while let Some(folder) = folders.pop() {
+        for entry in std::fs::read_dir(&folder).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                folders.push(path);
+            } else {
+                let bytes = std::fs::read(&path).unwrap();
+                files.insert(path.strip_prefix(root).unwrap().to_path_buf(), bytes);
+            }
+        }
+    }
+    files
+}
+
+#[test]
+fn one_job_and_two_jobs_write_the_same_bytes() {
+    let dir = tempfile::tempdir().unwrap();
+    let suite = dir.path().join("tiny.toml");
+    std::fs::write(&suite, TINY).unwrap();
+    let mut written = Vec::new();
+    for jobs in ["1", "2"] {
+        let out = dir.path().join(format!("jobs{jobs}"));
+        let output = muse(&[
+            "suite",
+            "--suite",
+            suite.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--jobs",
+            jobs,
+        ]);
+        assert!(output.status.success(), "--jobs {jobs}: {}", text(&output));
+        written.push(files_under(&out));
+    }
+    assert!(
+        written[0].len() > 20,
+        "too few files to compare: {:?}",
+        written[0].keys().collect::<Vec<_>>()
+    );
+    assert_eq!(
+        written[0].keys().collect::<Vec<_>>(),
+        written[1].keys().collect::<Vec<_>>()
+    );
+    for (path, bytes) in &written[0] {
+        assert!(
+            written[1][path] == *bytes,
+            "{} differs between --jobs 1 and --jobs 2",
+            path.display()
+        );
+    }
+}
