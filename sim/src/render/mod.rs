@@ -34,19 +34,12 @@
 //! - Adapter: `WGPU_ADAPTER_NAME` (a substring of the name) and
 //!   `WGPU_BACKEND` (`vulkan`, `gl`) are honoured; otherwise a
 //!   high-performance adapter, else the fallback (llvmpipe).
-//! - Cost on llvmpipe (2 cores, measured): a stereo pair at 376 x 240
-//!   takes about 6 ms of CPU, 3.4 to 3.6 ms of wall clock (about 290 pairs
-//!   a second): roughly 2.4 ms of CPU for rasterisation, depth, read-back
-//!   and fixed costs, 2.4 ms for the texture, 1.2 ms per group of four
-//!   lights. A blur sub-frame costs a whole render plus a depth-only pass.
-//!   What was tried and kept: the light positions compiled into the shader
-//!   as vec4 constants (three times faster than a loop over a uniform
-//!   array), trilinear filtering by hand from one load of a packed mip
-//!   chain (two to three times faster than the sampler's trilinear on an
-//!   R8 texture), near-first draw order, one pass and one read-back for
-//!   both eyes (5 % faster than two calls), f16 target (as fast as f32,
-//!   half the read-back), accumulation on the GPU (8 % faster than
-//!   averaging read-backs on the CPU).
+//! - Cost: a blur sub-frame costs a whole render plus a depth-only pass.
+//!   The choices made for speed on llvmpipe (light positions compiled into
+//!   the shader, trilinear filtering by hand from a packed mip chain,
+//!   near-first draw order, both eyes in one pass and one read-back, an f16
+//!   target, accumulation on the GPU) and what each gained are in
+//!   `docs/benchmarks.md`.
 
 mod bench;
 mod lighting;
