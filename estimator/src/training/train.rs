@@ -33,7 +33,7 @@ use burn::module::Module;
 use burn::optim::{AdamWConfig, GradientsAccumulator, GradientsParams, ModuleOptimizer};
 use burn::store::{ModuleSnapshot, SafetensorsStore};
 use burn::tensor::{Bytes, Device, Tensor};
-use muse_core::formats::atomic::{AtomicFile, write_file_atomically};
+use muse_core::formats::atomic::write_file_atomically;
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
@@ -642,13 +642,10 @@ pub fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T, TrainEr
     serde_json::from_str(&text).map_err(|e| file_error(path, e))
 }
 
+/// Saves the model's weights as the encoders' are saved
+/// ([`crate::network::encoders::save_weights`]: atomically, as safetensors).
 fn save_weights(model: &Muse, path: &Path) -> Result<(), TrainError> {
-    let file = AtomicFile::new(path).map_err(|e| file_error(path, e))?;
-    let mut store = SafetensorsStore::from_file(file.path()).overwrite(true);
-    model
-        .save_into(&mut store)
-        .map_err(|e| file_error(path, format!("{e:?}")))?;
-    file.commit().map_err(|e| file_error(path, e))
+    crate::network::encoders::save_weights(model, path).map_err(|e| file_error(path, e.message))
 }
 
 fn load_optimizer(optimizer: ModuleOptimizer, path: &Path) -> Result<ModuleOptimizer, TrainError> {

@@ -136,9 +136,9 @@ impl FeatureEncoders {
     }
 }
 
-/// Saves `model`'s weights to `path` (written at a hidden sibling and
-/// renamed, [`AtomicFile`], so an interrupted save leaves any previous file
-/// whole).
+/// Saves a module's weights (an encoder's, or the whole MUSE network's) to
+/// `path` as safetensors, written at a hidden sibling and renamed
+/// ([`AtomicFile`]), so an interrupted save leaves any previous file whole.
 pub fn save_weights<M: Module>(model: &M, path: &Path) -> Result<(), EncoderError> {
     let error = |message: String| EncoderError {
         path: path.to_path_buf(),
